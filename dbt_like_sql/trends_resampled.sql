@@ -1,0 +1,36 @@
+-- Each sample holds its value until the next sample of the same point, but never longer
+-- than the point's max_hold_s (beyond that we do not know the value: a gap). Each held
+-- interval is cut into 15-minute bins:
+--   analog points: time-weighted mean of the held values over the bin;
+--   cov points (counts, states): sample-and-hold, the value in force at the bin's start
+--   (or the first one inside the bin when nothing held at its start).
+with held as (
+    select
+        site, role, kind, max_fill_s, ts_utc as t0, value,
+        least(
+            coalesce(lead(ts_utc) over (partition by site, role order by ts_utc),
+                     ts_utc + to_seconds(900)),
+            ts_utc + to_seconds(max_hold_s)
+        ) as t1
+    from {{ ref('stg_trends') }}
+),
+pieces as (
+    select
+        h.*,
+        bin,
+        extract(epoch from least(h.t1, bin + interval 15 minute) - greatest(h.t0, bin)) as overlap_s
+    from held as h,
+        unnest(range(time_bucket(interval 15 minute, h.t0), h.t1, interval 15 minute)) as b(bin)
+)
+select
+    site,
+    role,
+    any_value(kind) as kind,
+    any_value(max_fill_s) as max_fill_s,
+    bin as ts_utc,
+    case when any_value(kind) = 'cov' then arg_min(value, t0)
+         else sum(value * overlap_s) / sum(overlap_s) end as value,
+    sum(overlap_s) / 900.0 as coverage
+from pieces
+where overlap_s > 0
+group by site, role, bin

@@ -1,0 +1,22 @@
+"""The ThermoPilot code location: `dagster dev -w workspace.yaml` loads `defs` from here."""
+
+
+import dagster as dg
+
+from pipeline.defs import ingest, jobs, sql_assets
+from pipeline.defs.resources import resources
+from pipeline.defs.site_resource import SiteResource
+
+
+@dg.definitions
+def defs() -> dg.Definitions:
+    return dg.Definitions(
+        assets=[
+            ingest.raw_trends,
+            *sql_assets.sql_model_assets(),
+            ingest.clean_15min,
+        ],
+        asset_checks=[ingest.clean_15min_regular, ingest.clean_15min_ranges, ingest.clean_15min_coverage],
+        jobs=[jobs.demo_job],
+        resources={**resources(), "site": SiteResource()},
+    )

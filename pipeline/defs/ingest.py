@@ -1,0 +1,157 @@
+"""Ingest group: raw exports in the site's landing folder -> raw tables -> SQL -> clean_15min."""
+
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+from dagster_duckdb import DuckDBResource
+
+from pipeline import paths, plots
+from pipeline.defs.site_resource import SiteResource
+from pipeline.trends import ingest
+from pipeline.trends.plots import clean_overview_png
+from pipeline.trends.units import ROLES
+
+RAW_SUFFIXES = {".csv", ".txt", ".tsv", ".parquet"}
+
+
+@dg.multi_asset(
+    specs=[
+        dg.AssetSpec(
+            "raw_trends",
+            group_name="ingest",
+            deps=["virtual_site_trends"],
+            description="Kept samples of every raw export in the site's landing folder (SI units, "
+            "with file and line); rejected records go to the `quarantine` table with a reason.",
+            kinds={"duckdb"},
+        ),
+        dg.AssetSpec(
+            "site_points",
+            group_name="ingest",
+            description="The site file's point map: role, BMS point, unit, sample kind, hold and fill limits.",
+            kinds={"duckdb"},
+        ),
+    ],
+    pool="warehouse",
+)
+def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource):
+    cfg = site.load()
+    landing = paths.site_landing_dir(cfg.site.name)
+    files = sorted(p for p in landing.rglob("*") if p.is_file() and p.suffix.lower() in RAW_SUFFIXES)
+    if not files:
+        raise dg.Failure(f"no raw exports in {landing} (expected CSV or parquet files)")
+    with duckdb.get_connection() as con:
+        summary = ingest.ingest_files(con, cfg, files)
+        totals = con.execute(
+            "select count(*), min(ts_utc), max(ts_utc) from raw_trends where site = ?", [cfg.site.name]
+        ).fetchone()
+        n_points = con.execute("select count(*) from site_points where site = ?", [cfg.site.name]).fetchone()
+    new = [f for f in summary.files if not f.skipped]
+    context.log.info(f"{len(new)} new file(s), {len(files) - len(new)} already ingested (same content)")
+    assert summary.rows_in == summary.rows_kept + summary.rows_quarantined
+    files_table = pd.DataFrame(
+        [
+            {"file": f.path.rsplit("/", 1)[-1], "new": not f.skipped, "rows_in": f.rows_in,
+             "kept": f.rows_kept, "quarantined": f.rows_quarantined}
+            for f in summary.files
+        ]
+    )  # fmt: skip
+    yield dg.MaterializeResult(
+        asset_key="raw_trends",
+        metadata={
+            "rows_in": summary.rows_in,
+            "rows_kept": summary.rows_kept,
+            "rows_quarantined": summary.rows_quarantined,
+            "quarantine_reasons": dg.MetadataValue.json(summary.quarantine_reasons),
+            "files": dg.MetadataValue.md(files_table.to_markdown(index=False)),
+            "samples_total": int(totals[0] if totals else 0),
+            "span_utc": f"{totals[1]} .. {totals[2]}" if totals else "",
+            "landing": dg.MetadataValue.path(str(landing)),
+        },
+    )
+    yield dg.MaterializeResult(
+        asset_key="site_points",
+        metadata={"points": int(n_points[0]) if n_points else 0, "site_file": str(site.site_file)},
+    )
+
+
+@dg.asset(
+    group_name="ingest",
+    deps=["trends_15min"],
+    kinds={"duckdb", "parquet"},
+    pool="warehouse",
+    description="One row per 15 minutes, SI units, UTC with local time of day, regime, gap flag "
+    "(0 measured, 1 short gap filled, 2 long gap left open). DuckDB table and parquet.",
+)
+def clean_15min(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource) -> dg.MaterializeResult:
+    cfg = site.load()
+    with duckdb.get_connection() as con:
+        df = ingest.build_clean(con, cfg, run_sql=False)
+        parquet = ingest.write_clean(con, cfg, df)
+    span_days = (df["ts_utc"].iloc[-1] - df["ts_utc"].iloc[0]).total_seconds() / 86400 + 1 / 96
+    coverage = ingest.coverage_by_point(df)
+    regimes = df.groupby("regime", sort=False)["ts_utc"].agg(["min", "max", "count"]).reset_index()
+    context.log.info(f"clean_15min: {len(df)} rows over {span_days:.1f} days -> {parquet}")
+    return dg.MaterializeResult(
+        metadata={
+            "dagster/row_count": len(df),
+            "span_utc": f"{df['ts_utc'].iloc[0]} .. {df['ts_utc'].iloc[-1]}",
+            "span_days": round(span_days, 2),
+            "gap_steps": dg.MetadataValue.json(
+                {str(k): int(v) for k, v in df["gap_flag"].value_counts().sort_index().items()}
+            ),
+            "coverage": dg.MetadataValue.json({k: round(v, 4) for k, v in coverage.items()}),
+            "regimes": dg.MetadataValue.md(regimes.to_markdown(index=False)),
+            "parquet": dg.MetadataValue.path(str(parquet)),
+            "plot": dg.MetadataValue.md(plots.markdown_image(clean_overview_png(df), "clean_15min")),
+        }
+    )
+
+
+def _clean_frame(duckdb: DuckDBResource, site: SiteResource) -> pd.DataFrame:
+    with duckdb.get_connection() as con:
+        return con.execute(
+            "select * exclude (site) from clean_15min where site = ? order by ts_utc", [site.load().site.name]
+        ).df()
+
+
+@dg.asset_check(asset=clean_15min, blocking=True, description="Timestamps unique and exactly 15 minutes apart.")
+def clean_15min_regular(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
+    df = _clean_frame(duckdb, site)
+    steps = pd.to_datetime(df["ts_utc"], utc=True).diff().dropna().dt.total_seconds()
+    dup = int(df["ts_utc"].duplicated().sum())
+    irregular = int((steps != 900).sum())
+    return dg.AssetCheckResult(
+        passed=dup == 0 and irregular == 0 and len(df) > 0,
+        metadata={"rows": len(df), "duplicate_timestamps": dup, "irregular_steps": irregular},
+    )
+
+
+@dg.asset_check(asset=clean_15min, blocking=True, description="Every value within its role's plausible range.")
+def clean_15min_ranges(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
+    df = _clean_frame(duckdb, site)
+    cfg = site.load()
+    bad: dict[str, int] = {}
+    for role, spec in cfg.points.items():
+        col = ROLES[role][1]
+        lo, hi = ROLES[role][2]
+        lo = spec.min if spec.min is not None else lo
+        hi = spec.max if spec.max is not None else hi
+        if col in df:
+            v = df[col].dropna()
+            bad[col] = int(((v < lo) | (v > hi) | ~np.isfinite(v)).sum())
+    return dg.AssetCheckResult(passed=sum(bad.values()) == 0, metadata={"out_of_range": dg.MetadataValue.json(bad)})
+
+
+@dg.asset_check(asset=clean_15min, description="Share of steps with a value, per point, above the site's minimum.")
+def clean_15min_coverage(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
+    df = _clean_frame(duckdb, site)
+    cfg = site.load()
+    coverage = ingest.coverage_by_point(df)
+    low = {k: round(v, 4) for k, v in coverage.items() if v < cfg.cleaning.min_coverage}
+    return dg.AssetCheckResult(
+        passed=not low,
+        severity=dg.AssetCheckSeverity.WARN,
+        metadata={"min_coverage": cfg.cleaning.min_coverage, "below": dg.MetadataValue.json(low),
+                  "coverage": dg.MetadataValue.json({k: round(v, 4) for k, v in coverage.items()})},
+    )  # fmt: skip

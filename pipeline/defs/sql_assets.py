@@ -1,0 +1,38 @@
+"""The SQL models of dbt_like_sql/ as Dagster assets: lineage from `{{ ref() }}`,
+code_version from the SQL text, the SQL itself as the description."""
+
+
+import dagster as dg
+from dagster_duckdb import DuckDBResource
+
+from pipeline import sqlmodels
+
+
+def _sql_asset(model: sqlmodels.SqlModel) -> dg.AssetsDefinition:
+    @dg.asset(
+        name=model.name,
+        group_name="ingest",
+        deps=[dg.AssetKey(r) for r in model.refs],
+        code_version=model.code_version,
+        description=f"SQL model `{model.path.name}` (DuckDB):\n\n```sql\n{model.sql.strip()}\n```",
+        kinds={"duckdb", "sql"},
+        pool="warehouse",
+    )
+    def _run(context: dg.AssetExecutionContext, duckdb: DuckDBResource) -> dg.MaterializeResult:
+        with duckdb.get_connection() as con:
+            rows = sqlmodels.run_model(con, model)
+            preview = con.execute(f"select * from {model.name} limit 5").df()
+        context.log.info(f"{model.name}: {rows} rows")
+        return dg.MaterializeResult(
+            metadata={
+                "dagster/row_count": rows,
+                "preview": dg.MetadataValue.md(preview.to_markdown(index=False)),
+            }
+        )
+
+    return _run
+
+
+def sql_model_assets() -> list[dg.AssetsDefinition]:
+    models = sqlmodels.load_models()
+    return [_sql_asset(models[name]) for name in sqlmodels.execution_order(models)]

@@ -1,0 +1,87 @@
+"""One frozen configuration object selects the model variant and its hyperparameters.
+
+Defaults follow the paper's Table A1 (f_A 1-16-1, f_B 1-3-1, f_E 6-16-1, lr 0.01, up to 200
+epochs, encoder 96, decoder 96, early-stopping patience 10). The variant flags are derived:
+
+| variant    | structure | physics loss | hard constraint |
+| ---------- | --------- | ------------ | --------------- |
+| `pimodnn`  | yes       | yes          | yes             |
+| `modnn_c`  | yes       | yes          | no              |
+| `modnn_l`  | yes       | no           | yes             |
+| `modnn_lc` | yes       | no           | no              |
+| `lstm`     | no        | no           | no              |
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+Variant = Literal["pimodnn", "modnn_c", "modnn_l", "modnn_lc", "lstm"]
+VARIANTS: tuple[str, ...] = ("pimodnn", "modnn_c", "modnn_l", "modnn_lc", "lstm")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    variant: Variant = "pimodnn"
+    # Table A1 module sizes (input, hidden, output): f_A 1-16-1, f_B 1-3-1, f_E 6-16-1.
+    fa_hidden: int = 16
+    fb_hidden: int = 3
+    fe_hidden: int = 16
+    lstm_hidden: int = 24  # the plain LSTM baseline
+    encoder_len: int = 96
+    decoder_len: int = 96
+    # A second, slow state (thermal mass) coupled to the zone air; keeps the sign guarantee.
+    thermal_mass: bool = True
+    # Physics-informed loss: MSE(T) + alpha * mean|dT_meas - dT_pred| (paper Eq 2-4).
+    alpha: float = 0.3
+    # Share of encoder steps that see the measured (not the predicted) temperature in training.
+    encoder_teacher_ratio: float = 0.5
+    lr: float = 0.01
+    epochs: int = 200
+    patience: int = 10
+    batch_size: int = 256
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0
+    seed: int = 0
+    threads: int = 1  # one thread beats two for a model this small
+    max_train_seconds: float | None = None  # optional wall-clock cap on training
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r} (expected one of {', '.join(VARIANTS)})")
+        for name in ("encoder_len", "decoder_len", "epochs", "batch_size", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.encoder_teacher_ratio <= 1.0:
+            raise ValueError("encoder_teacher_ratio must be in [0, 1]")
+
+    @property
+    def structure(self) -> bool:
+        """Modular physics structure (f_A, f_B, f_E time stepper) instead of a black box."""
+        return self.variant != "lstm"
+
+    @property
+    def physics_loss(self) -> bool:
+        return self.variant in ("pimodnn", "modnn_c")
+
+    @property
+    def constrained(self) -> bool:
+        """Hard monotonicity constraint dT/du >= 0, by construction."""
+        return self.variant in ("pimodnn", "modnn_l")
+
+    @property
+    def window_len(self) -> int:
+        return self.encoder_len + self.decoder_len
+
+    def replace(self, **changes: Any) -> ModelConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})

@@ -1,0 +1,177 @@
+"""PI-ModNN time stepper (paper Eq 1) and the plain LSTM encoder-decoder baseline.
+
+All models take a window tensor `win` of shape (N, L, F) in model units (see `windows.FEATURES`;
+L = encoder_len + decoder_len) and return the predicted zone temperature over the horizon,
+shape (N, decoder_len), also in model units. Row `E - 1` (E = encoder_len) is the last measured
+row: the prediction of horizon step i (row E + i) is driven by the inputs of row E - 1 + i, so
+the "HVAC input over the horizon" is `win[:, E-1:L-1, U]`; `u_horizon` replaces it.
+
+Why the constrained PI-ModNN is monotone in u, for every parameter value
+-------------------------------------------------------------------------
+State s = (x, m): zone air temperature x and, optionally, a thermal-mass temperature m. One step:
+
+    q  = f_B(u) + g(h) + k (T_out - x) + c (m - x)        # net heat into the air
+    x' = x + f_A(q)
+    m' = m + b (x - m) + d (T_out - m)
+    h  = GRU over the disturbances w only (never x, never u)
+
+with
+    f_A(q) = sum_j a_j tanh(w_j q + b_j) + a_0,  a_j = softplus(.) >= 0, w_j = softplus(.) >= 0
+    f_B(u) = sum_j p_j (tanh(v_j u + c_j) - tanh(c_j)),  p_j, v_j >= 0   (so f_B(0) = 0)
+    S      = sum_j a_j w_j                 (an upper bound of f_A', since 0 <= tanh' <= 1)
+    (rho_k, rho_c, _) = 0.95 softmax(.),   k = rho_k / S,  c = rho_c / S
+    (b, d, _)         = 0.95 softmax(.)
+
+Then every partial derivative of one step is non-negative:
+    dx'/du = f_A'(q) f_B'(u)               >= 0
+    dx'/dx = 1 - f_A'(q) (k + c) >= 1 - S (k + c) = 1 - (rho_k + rho_c) >= 0.05
+    dx'/dm = f_A'(q) c >= 0,   dm'/dx = b >= 0,   dm'/dm = 1 - b - d >= 0.05
+and the GRU state h does not depend on x or u at all. So each step is an order-preserving map
+of (x, m, u) (non-decreasing in each argument; this holds for finite increments as well, since
+it holds along every segment), and a composition of order-preserving maps is order-preserving:
+raising u at any step s can only raise (x, m) at every later step. Hence T[t] is non-decreasing
+in u[s] for all s <= t, for any weights, with no clamping. The encoder runs the same step, so
+this also holds through the initial condition. The load is scaled by a positive factor only, so
+0 W is 0 and the sign of heating/cooling is kept.
+
+The unconstrained variants (`modnn_c`, `modnn_lc`) use the same structure with plain weights,
+and feed x into the GRU as the paper's f_E(x, w) does: nothing then controls the sign.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from pipeline.modnn.config import ModelConfig
+from pipeline.modnn.windows import FEATURES, T_OUT, U, W_SLICE, X
+
+N_W = len(FEATURES) - 2  # disturbance inputs: outdoor temp, solar, occupancy, tod_sin, tod_cos
+_MARGIN = 0.95  # bound on the summed feedback gains: keeps dx'/dx >= 0.05 despite rounding
+
+
+class ScalarNet(nn.Module):
+    """R -> R, 1-H-1 with tanh: non-decreasing (weights >= 0) when `monotone`, else free."""
+
+    def __init__(self, hidden: int, monotone: bool, zero_at_zero: bool, w1: float, w2: float):
+        super().__init__()
+        self.monotone, self.zero_at_zero = monotone, zero_at_zero
+        spread = torch.linspace(0.5, 1.5, hidden)  # distinct units, deterministic
+        if monotone:  # raw parameters pass through softplus
+            self.w1 = nn.Parameter(torch.log(torch.expm1(w1 * spread)))
+            self.w2 = nn.Parameter(torch.log(torch.expm1(torch.full((hidden,), w2))))
+        else:
+            self.w1 = nn.Parameter(w1 * spread)
+            self.w2 = nn.Parameter(torch.full((hidden,), w2))
+        self.b1 = nn.Parameter(torch.linspace(-1.0, 1.0, hidden))
+        self.b2 = nn.Parameter(torch.zeros(()))
+
+    def weights(self) -> tuple[Tensor, Tensor]:
+        if self.monotone:
+            return F.softplus(self.w1), F.softplus(self.w2)
+        return self.w1, self.w2
+
+    def max_slope(self) -> Tensor:
+        """Upper bound of |d out / d in| (tanh' <= 1)."""
+        w1, w2 = self.weights()
+        return (w1 * w2).abs().sum()
+
+    def forward(self, z: Tensor) -> Tensor:
+        w1, w2 = self.weights()
+        y = (torch.tanh(z.unsqueeze(-1) * w1 + self.b1) * w2).sum(-1)
+        if self.zero_at_zero:  # f_B(0) = 0: no load, no heat
+            return y - (torch.tanh(self.b1) * w2).sum()
+        return y + self.b2
+
+
+class PIModNN(nn.Module):
+    """x[t+1] = x[t] + f_A(f_B(u[t]) + f_E(x[t], w[t])), with an encoder over measured history."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.constrained = cfg.constrained
+        self.f_a = ScalarNet(cfg.fa_hidden, cfg.constrained, False, w1=0.5, w2=0.05)
+        self.f_b = ScalarNet(cfg.fb_hidden, cfg.constrained, True, w1=1.0, w2=0.3)
+        # f_E: GRU disturbance module; the unconstrained variants also feed it x (paper f_E(x, w)).
+        n_in = N_W if cfg.constrained else N_W + 1
+        # x out of the GRU: one fused call over the whole sequence; x in: one cell per step.
+        self.gru = nn.GRU(n_in, cfg.fe_hidden, batch_first=True) if cfg.constrained else None
+        self.gru_cell = None if cfg.constrained else nn.GRUCell(n_in, cfg.fe_hidden)
+        self.head = nn.Linear(cfg.fe_hidden, 1)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+        # Feedback gains as shares of the f_A slope bound (logits: envelope, mass, rest).
+        self.gain_logits = nn.Parameter(torch.tensor([-3.0, -2.0, 0.0]))
+        self.mass_logits = nn.Parameter(torch.tensor([-3.0, -5.0, 0.0]))
+
+    def gains(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """(k, c, b, d): envelope and mass conductances seen by the air; mass couplings."""
+        s = self.f_a.max_slope().clamp_min(1e-6)  # S > 0 unless all weights underflow
+        rho = _MARGIN * torch.softmax(self.gain_logits, 0)
+        mass = _MARGIN * torch.softmax(self.mass_logits, 0)
+        if not self.cfg.thermal_mass:
+            return rho[0] / s, rho[0] * 0.0, mass[0] * 0.0, mass[0] * 0.0
+        return rho[0] / s, rho[1] / s, mass[0], mass[1]
+
+    def forward(
+        self, win: Tensor, u_horizon: Tensor | None = None, teacher_ratio: float = 1.0
+    ) -> Tensor:
+        e_len, n_steps = self.cfg.encoder_len, win.shape[1] - 1
+        u = win[:, :n_steps, U]
+        if u_horizon is not None:
+            u = torch.cat([u[:, : e_len - 1], u_horizon], dim=1)
+        x_meas, t_out, w = win[:, :, X], win[:, :n_steps, T_OUT], win[:, :n_steps, W_SLICE]
+        k, c, b, d = self.gains()
+        fb = self.f_b(u)  # (N, steps): f_B depends on u alone, so all steps at once
+        g, h = None, win.new_zeros(win.shape[0], self.cfg.fe_hidden)
+        if self.gru is not None:
+            g = self.head(self.gru(w)[0]).squeeze(-1)
+        mix = None
+        if teacher_ratio < 1.0:  # encoder input mixes measured and predicted temperature
+            mix = (torch.rand_like(x_meas[:, :e_len]) < teacher_ratio).to(win.dtype)
+        x, m = x_meas[:, 0], x_meas[:, 0]
+        preds = []
+        for t in range(n_steps):
+            if t == e_len - 1:
+                x = x_meas[:, t]  # the initial condition of the horizon is measured
+            elif t < e_len - 1:
+                x = x_meas[:, t] if mix is None else mix[:, t] * x_meas[:, t] + (1 - mix[:, t]) * x
+            if g is not None:
+                g_t = g[:, t]
+            else:
+                assert self.gru_cell is not None
+                h = self.gru_cell(torch.cat([x.unsqueeze(-1), w[:, t]], -1), h)
+                g_t = self.head(h).squeeze(-1)
+            q = fb[:, t] + g_t + k * (t_out[:, t] - x) + c * (m - x)
+            x, m = x + self.f_a(q), m + b * (x - m) + d * (t_out[:, t] - m)
+            if t >= e_len - 1:
+                preds.append(x)
+        return torch.stack(preds, dim=1)
+
+
+class LSTMBaseline(nn.Module):
+    """Plain encoder-decoder LSTM: no structure, no physics loss, no constraint."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = nn.LSTM(len(FEATURES), cfg.lstm_hidden, batch_first=True)
+        self.decoder = nn.LSTM(len(FEATURES) - 1, cfg.lstm_hidden, batch_first=True)
+        self.head = nn.Linear(cfg.lstm_hidden, 1)
+
+    def forward(
+        self, win: Tensor, u_horizon: Tensor | None = None, teacher_ratio: float = 1.0
+    ) -> Tensor:
+        e_len, n_steps = self.cfg.encoder_len, win.shape[1] - 1
+        _, state = self.encoder(win[:, : e_len - 1])
+        dec = win[:, e_len - 1 : n_steps, 1:]  # u and w that drive the horizon
+        if u_horizon is not None:
+            dec = torch.cat([u_horizon.unsqueeze(-1), dec[..., 1:]], dim=-1)
+        out, _ = self.decoder(dec, state)
+        return win[:, e_len - 1, X].unsqueeze(-1) + self.head(out).squeeze(-1)
+
+
+def build_model(cfg: ModelConfig) -> nn.Module:
+    return PIModNN(cfg) if cfg.structure else LSTMBaseline(cfg)

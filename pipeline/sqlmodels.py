@@ -1,0 +1,75 @@
+"""A small dbt-like loader: one `.sql` file per model in `dbt_like_sql/`, `{{ ref('name') }}`
+for dependencies. Each model becomes a DuckDB table of the same name.
+
+Plain Python (no Dagster): `pipeline.defs.sql_assets` turns these models into assets, and
+the CLI runs them directly with `run_models`.
+"""
+
+from __future__ import annotations
+
+import graphlib
+import hashlib
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pipeline.paths import PROJECT_ROOT
+
+SQL_DIR = PROJECT_ROOT / "dbt_like_sql"
+_REF = re.compile(r"\{\{\s*ref\(\s*['\"]([A-Za-z_][A-Za-z0-9_]*)['\"]\s*\)\s*\}\}")
+_TEMPLATE = re.compile(r"\{\{.*?\}\}|\{%.*?%\}", re.S)
+
+
+class SqlModelError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class SqlModel:
+    name: str
+    path: Path
+    sql: str  # as written, with refs
+
+    @property
+    def refs(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(_REF.findall(self.sql)))
+
+    @property
+    def code_version(self) -> str:
+        return hashlib.sha256(self.sql.encode()).hexdigest()[:16]
+
+    def rendered(self) -> str:
+        out = _REF.sub(lambda m: m.group(1), self.sql)
+        leftover = _TEMPLATE.search(out)
+        if leftover:
+            line = out[: leftover.start()].count("\n") + 1
+            raise SqlModelError(f"{self.path}:{line}: unsupported template {leftover.group(0)!r} (only ref())")
+        return out
+
+
+def load_models(sql_dir: Path = SQL_DIR) -> dict[str, SqlModel]:
+    models = {p.stem: SqlModel(p.stem, p, p.read_text(encoding="utf-8")) for p in sorted(sql_dir.glob("*.sql"))}
+    if not models:
+        raise SqlModelError(f"{sql_dir}: no .sql models found")
+    return models
+
+
+def execution_order(models: dict[str, SqlModel]) -> list[str]:
+    """Models in dependency order (refs to non-models are upstream tables, not ordered here)."""
+    graph = {name: {r for r in m.refs if r in models} for name, m in models.items()}
+    try:
+        return list(graphlib.TopologicalSorter(graph).static_order())
+    except graphlib.CycleError as e:
+        raise SqlModelError(f"dbt_like_sql: cycle between models {e.args[1]}") from e
+
+
+def run_model(con: Any, model: SqlModel) -> int:
+    """Materialise one model as a table; return its row count."""
+    con.execute(f"create or replace table {model.name} as\n{model.rendered()}")
+    return int(con.execute(f"select count(*) from {model.name}").fetchone()[0])
+
+
+def run_models(con: Any, models: dict[str, SqlModel] | None = None) -> dict[str, int]:
+    models = models or load_models()
+    return {name: run_model(con, models[name]) for name in execution_order(models)}
