@@ -1,5 +1,6 @@
 -- Each sample holds its value until the next sample of the same point, but never longer
--- than the point's max_hold_s (beyond that we do not know the value: a gap). Each held
+-- than the point's max_hold_s (beyond that we do not know the value: a gap); the last
+-- sample holds to the end of the site's data. Each held
 -- interval is cut into 15-minute bins:
 --   analog points: time-weighted mean of the held values over the bin;
 --   cov points (counts, states): sample-and-hold, the value in force at the bin's start
@@ -9,7 +10,9 @@ with held as (
         site, role, kind, max_fill_s, ts_utc as t0, value,
         least(
             coalesce(lead(ts_utc) over (partition by site, role order by ts_utc),
-                     ts_utc + to_seconds(900)),
+                     -- a point's last sample holds to the end of the site's data
+                     greatest(max(ts_utc) over (partition by site) + interval 15 minute,
+                              ts_utc + interval 15 minute)),
             ts_utc + to_seconds(max_hold_s)
         ) as t1
     from {{ ref('stg_trends') }}

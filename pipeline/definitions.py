@@ -1,6 +1,5 @@
 """The ThermoPilot code location: `dagster dev -w workspace.yaml` loads `defs` from here."""
 
-
 import dagster as dg
 
 from pipeline.defs import ingest, jobs, sql_assets
@@ -16,7 +15,11 @@ def defs() -> dg.Definitions:
             *sql_assets.sql_model_assets(),
             ingest.clean_15min,
         ],
-        asset_checks=[ingest.clean_15min_regular, ingest.clean_15min_ranges, ingest.clean_15min_coverage],
+        asset_checks=[
+            ingest.clean_15min_regular,
+            ingest.clean_15min_ranges,
+            ingest.clean_15min_coverage,
+        ],
         jobs=[jobs.demo_job],
         resources={**resources(), "site": SiteResource()},
     )

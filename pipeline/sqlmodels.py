@@ -44,12 +44,17 @@ class SqlModel:
         leftover = _TEMPLATE.search(out)
         if leftover:
             line = out[: leftover.start()].count("\n") + 1
-            raise SqlModelError(f"{self.path}:{line}: unsupported template {leftover.group(0)!r} (only ref())")
+            raise SqlModelError(
+                f"{self.path}:{line}: unsupported template {leftover.group(0)!r} (only ref())"
+            )
         return out
 
 
 def load_models(sql_dir: Path = SQL_DIR) -> dict[str, SqlModel]:
-    models = {p.stem: SqlModel(p.stem, p, p.read_text(encoding="utf-8")) for p in sorted(sql_dir.glob("*.sql"))}
+    models = {
+        p.stem: SqlModel(p.stem, p, p.read_text(encoding="utf-8"))
+        for p in sorted(sql_dir.glob("*.sql"))
+    }
     if not models:
         raise SqlModelError(f"{sql_dir}: no .sql models found")
     return models

@@ -1,6 +1,5 @@
 """Ingest group: raw exports in the site's landing folder -> raw tables -> SQL -> clean_15min."""
 
-
 import dagster as dg
 import numpy as np
 import pandas as pd
@@ -37,17 +36,24 @@ RAW_SUFFIXES = {".csv", ".txt", ".tsv", ".parquet"}
 def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource):
     cfg = site.load()
     landing = paths.site_landing_dir(cfg.site.name)
-    files = sorted(p for p in landing.rglob("*") if p.is_file() and p.suffix.lower() in RAW_SUFFIXES)
+    files = sorted(
+        p for p in landing.rglob("*") if p.is_file() and p.suffix.lower() in RAW_SUFFIXES
+    )
     if not files:
         raise dg.Failure(f"no raw exports in {landing} (expected CSV or parquet files)")
     with duckdb.get_connection() as con:
         summary = ingest.ingest_files(con, cfg, files)
         totals = con.execute(
-            "select count(*), min(ts_utc), max(ts_utc) from raw_trends where site = ?", [cfg.site.name]
+            "select count(*), min(ts_utc), max(ts_utc) from raw_trends where site = ?",
+            [cfg.site.name],
         ).fetchone()
-        n_points = con.execute("select count(*) from site_points where site = ?", [cfg.site.name]).fetchone()
+        n_points = con.execute(
+            "select count(*) from site_points where site = ?", [cfg.site.name]
+        ).fetchone()
     new = [f for f in summary.files if not f.skipped]
-    context.log.info(f"{len(new)} new file(s), {len(files) - len(new)} already ingested (same content)")
+    context.log.info(
+        f"{len(new)} new file(s), {len(files) - len(new)} already ingested (same content)"
+    )
     assert summary.rows_in == summary.rows_kept + summary.rows_quarantined
     files_table = pd.DataFrame(
         [
@@ -83,7 +89,9 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
     description="One row per 15 minutes, SI units, UTC with local time of day, regime, gap flag "
     "(0 measured, 1 short gap filled, 2 long gap left open). DuckDB table and parquet.",
 )
-def clean_15min(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource) -> dg.MaterializeResult:
+def clean_15min(
+    context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource
+) -> dg.MaterializeResult:
     cfg = site.load()
     with duckdb.get_connection() as con:
         df = ingest.build_clean(con, cfg, run_sql=False)
@@ -103,7 +111,9 @@ def clean_15min(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site:
             "coverage": dg.MetadataValue.json({k: round(v, 4) for k, v in coverage.items()}),
             "regimes": dg.MetadataValue.md(regimes.to_markdown(index=False)),
             "parquet": dg.MetadataValue.path(str(parquet)),
-            "plot": dg.MetadataValue.md(plots.markdown_image(clean_overview_png(df), "clean_15min")),
+            "plot": dg.MetadataValue.md(
+                plots.markdown_image(clean_overview_png(df), "clean_15min")
+            ),
         }
     )
 
@@ -111,11 +121,14 @@ def clean_15min(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site:
 def _clean_frame(duckdb: DuckDBResource, site: SiteResource) -> pd.DataFrame:
     with duckdb.get_connection() as con:
         return con.execute(
-            "select * exclude (site) from clean_15min where site = ? order by ts_utc", [site.load().site.name]
+            "select * exclude (site) from clean_15min where site = ? order by ts_utc",
+            [site.load().site.name],
         ).df()
 
 
-@dg.asset_check(asset=clean_15min, blocking=True, description="Timestamps unique and exactly 15 minutes apart.")
+@dg.asset_check(
+    asset=clean_15min, blocking=True, description="Timestamps unique and exactly 15 minutes apart."
+)
 def clean_15min_regular(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
     df = _clean_frame(duckdb, site)
     steps = pd.to_datetime(df["ts_utc"], utc=True).diff().dropna().dt.total_seconds()
@@ -127,7 +140,9 @@ def clean_15min_regular(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetC
     )
 
 
-@dg.asset_check(asset=clean_15min, blocking=True, description="Every value within its role's plausible range.")
+@dg.asset_check(
+    asset=clean_15min, blocking=True, description="Every value within its role's plausible range."
+)
 def clean_15min_ranges(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
     df = _clean_frame(duckdb, site)
     cfg = site.load()
@@ -140,10 +155,15 @@ def clean_15min_ranges(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCh
         if col in df:
             v = df[col].dropna()
             bad[col] = int(((v < lo) | (v > hi) | ~np.isfinite(v)).sum())
-    return dg.AssetCheckResult(passed=sum(bad.values()) == 0, metadata={"out_of_range": dg.MetadataValue.json(bad)})
+    return dg.AssetCheckResult(
+        passed=sum(bad.values()) == 0, metadata={"out_of_range": dg.MetadataValue.json(bad)}
+    )
 
 
-@dg.asset_check(asset=clean_15min, description="Share of steps with a value, per point, above the site's minimum.")
+@dg.asset_check(
+    asset=clean_15min,
+    description="Share of steps with a value, per point, above the site's minimum.",
+)
 def clean_15min_coverage(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
     df = _clean_frame(duckdb, site)
     cfg = site.load()

@@ -1,7 +1,6 @@
 """Jobs. The demo runs in one process: the machine is small, and each step of the
 multiprocess executor would pay the import cost again (spawn)."""
 
-
 import dagster as dg
 
 demo_job = dg.define_asset_job(

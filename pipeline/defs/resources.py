@@ -1,6 +1,5 @@
 """Resources shared by the assets: the DuckDB warehouse and the MLflow tracking/registry store."""
 
-
 from typing import Any
 
 import dagster as dg

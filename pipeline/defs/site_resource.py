@@ -1,6 +1,5 @@
 """Which site the code location works on: a site file, chosen by env var or run config."""
 
-
 import os
 
 import dagster as dg

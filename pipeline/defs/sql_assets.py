@@ -1,7 +1,6 @@
 """The SQL models of dbt_like_sql/ as Dagster assets: lineage from `{{ ref() }}`,
 code_version from the SQL text, the SQL itself as the description."""
 
-
 import dagster as dg
 from dagster_duckdb import DuckDBResource
 

@@ -50,7 +50,9 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
-            raise ValueError(f"unknown variant {self.variant!r} (expected one of {', '.join(VARIANTS)})")
+            raise ValueError(
+                f"unknown variant {self.variant!r} (expected one of {', '.join(VARIANTS)})"
+            )
         for name in ("encoder_len", "decoder_len", "epochs", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -58,7 +58,9 @@ class FitResult:
             "best_epoch": self.best_epoch,
             "train_seconds": round(self.train_seconds, 3),
             "seconds_per_epoch": round(self.train_seconds / n, 4),
-            "train_windows_per_second": round(self.n_train_windows * n / max(self.train_seconds, 1e-9), 1),
+            "train_windows_per_second": round(
+                self.n_train_windows * n / max(self.train_seconds, 1e-9), 1
+            ),
             "n_train_windows": self.n_train_windows,
             "n_val_windows": self.n_val_windows,
             "stopped_early": self.stopped_early,
@@ -83,7 +85,9 @@ def _targets(win: Tensor, e_len: int) -> tuple[Tensor, Tensor]:
     return win[:, e_len:, X], win[:, e_len - 1, X]
 
 
-def predict(model: nn.Module, win: Tensor, u_horizon: Tensor | None = None, chunk: int = 4096) -> Tensor:
+def predict(
+    model: nn.Module, win: Tensor, u_horizon: Tensor | None = None, chunk: int = 4096
+) -> Tensor:
     """Free-run horizon predictions (model units), no grad, in chunks of windows."""
     model.eval()
     with torch.no_grad():
@@ -110,7 +114,9 @@ def fit(
         torch.set_num_threads(prev_threads)
 
 
-def _fit(clean_df: pd.DataFrame, spans: Spans, cfg: ModelConfig, progress: Progress | None) -> FitResult:
+def _fit(
+    clean_df: pd.DataFrame, spans: Spans, cfg: ModelConfig, progress: Progress | None
+) -> FitResult:
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -127,7 +133,9 @@ def _fit(clean_df: pd.DataFrame, spans: Spans, cfg: ModelConfig, progress: Progr
     alpha = cfg.alpha if cfg.physics_loss else 0.0
     e_len = cfg.encoder_len
     y_val, last_val = _targets(val_w, e_len)
-    result = FitResult(ModelBundle(model, cfg, scaler), n_train_windows=len(train_w), n_val_windows=len(val_w))
+    result = FitResult(
+        ModelBundle(model, cfg, scaler), n_train_windows=len(train_w), n_val_windows=len(val_w)
+    )
     best_loss, best_state, bad = float("inf"), _state(model), 0
     t_start = time.perf_counter()
     for epoch in range(1, cfg.epochs + 1):
@@ -154,7 +162,9 @@ def _fit(clean_df: pd.DataFrame, spans: Spans, cfg: ModelConfig, progress: Progr
             best_loss, best_state, bad, result.best_epoch = val_loss, _state(model), 0, epoch
         else:
             bad += 1
-        stats = EpochStats(epoch, total / len(train_w), val_loss, val_mae, time.perf_counter() - t0, improved)
+        stats = EpochStats(
+            epoch, total / len(train_w), val_loss, val_mae, time.perf_counter() - t0, improved
+        )
         result.history.append(stats)
         elapsed = time.perf_counter() - t_start
         if progress is not None:

@@ -122,8 +122,16 @@ class Scaler:
 
 def segment_ids(clean_df: pd.DataFrame) -> np.ndarray:
     """Id of the contiguous run (same regime, no long gap) each row is in; -1 on long gaps."""
-    gap = clean_df["gap_flag"].to_numpy() == 2 if "gap_flag" in clean_df else np.zeros(len(clean_df), bool)
-    regime = clean_df["regime"].astype(str).to_numpy() if "regime" in clean_df else np.zeros(len(clean_df), str)
+    gap = (
+        clean_df["gap_flag"].to_numpy() == 2
+        if "gap_flag" in clean_df
+        else np.zeros(len(clean_df), bool)
+    )
+    regime = (
+        clean_df["regime"].astype(str).to_numpy()
+        if "regime" in clean_df
+        else np.zeros(len(clean_df), str)
+    )
     ts = pd.DatetimeIndex(clean_df["ts_utc"])
     brk = np.zeros(len(clean_df), bool)
     brk[1:] = (regime[1:] != regime[:-1]) | (np.diff(ts.asi8) != STEP.value) | gap[1:] | gap[:-1]
@@ -190,9 +198,7 @@ def window_starts(
     return first[ok].astype(np.int64)
 
 
-def make_windows(
-    features: np.ndarray, starts: np.ndarray, window_len: int
-) -> np.ndarray:
+def make_windows(features: np.ndarray, starts: np.ndarray, window_len: int) -> np.ndarray:
     """(N, window_len, F) copy of `features` rows, via a strided view (no Python loop)."""
     if starts.size == 0:
         return np.zeros((0, window_len, features.shape[1]), dtype=features.dtype)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import datetime as dt
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -40,7 +40,9 @@ class SiteInfo(_Strict):
         try:
             ZoneInfo(v)
         except (ZoneInfoNotFoundError, ValueError) as e:
-            raise ValueError(f"unknown time zone {v!r} (expected an IANA name such as 'America/New_York')") from e
+            raise ValueError(
+                f"unknown time zone {v!r} (expected an IANA name such as 'America/New_York')"
+            ) from e
         return v
 
 
@@ -66,7 +68,9 @@ class PointSpec(_Strict):
     @classmethod
     def _known_unit(cls, v: str) -> str:
         if v not in UNIT_QUANTITY:
-            raise ValueError(f"unknown unit {v!r} (expected one of {', '.join(sorted(UNIT_QUANTITY))})")
+            raise ValueError(
+                f"unknown unit {v!r} (expected one of {', '.join(sorted(UNIT_QUANTITY))})"
+            )
         return v
 
 
@@ -125,10 +129,14 @@ class SiteConfig(_Strict):
     def _roles_complete(self) -> SiteConfig:
         for role, spec in self.points.items():
             if role not in ROLE_QUANTITY:
-                raise ValueError(f"points.{role}: unknown role (expected one of {', '.join(ROLE_QUANTITY)})")
+                raise ValueError(
+                    f"points.{role}: unknown role (expected one of {', '.join(ROLE_QUANTITY)})"
+                )
             want, got = ROLE_QUANTITY[role], UNIT_QUANTITY[spec.unit]
             if want != got:
-                raise ValueError(f"points.{role}.unit: {spec.unit!r} is a {got} unit, but {role} is a {want}")
+                raise ValueError(
+                    f"points.{role}.unit: {spec.unit!r} is a {got} unit, but {role} is a {want}"
+                )
         missing = [r for r in REQUIRED_ROLES if r not in self.points]
         if missing:
             raise ValueError(f"points: missing role(s) {', '.join(missing)}")
@@ -149,7 +157,7 @@ class SiteConfig(_Strict):
         return {spec.column: role for role, spec in self.points.items()}
 
 
-def _loc(err: dict) -> str:
+def _loc(err: Any) -> str:
     return ".".join(str(p) for p in err["loc"]) or "(top level)"
 
 

@@ -123,7 +123,12 @@ def write_site_points(con: Any, site: SiteConfig) -> None:
             spec.column,
             spec.unit,
             kind := spec.kind or default_kind(role),
-            int(site.cleaning.max_hold_minutes_cov if kind == "cov" else site.cleaning.max_hold_minutes) * 60,
+            int(
+                site.cleaning.max_hold_minutes_cov
+                if kind == "cov"
+                else site.cleaning.max_hold_minutes
+            )
+            * 60,
             int(site.cleaning.max_fill_minutes) * 60,
         )
         for role, spec in site.points.items()
@@ -145,9 +150,12 @@ def ingest_files(con: Any, site: SiteConfig, files: Iterable[str | Path]) -> Ing
     for f in files:
         path = Path(f)
         digest = sha256_of(path) if path.exists() else ""
-        known = digest in seen or con.execute(
-            "select 1 from raw_files where site = ? and sha256 = ?", [name, digest]
-        ).fetchone()
+        known = (
+            digest in seen
+            or con.execute(
+                "select 1 from raw_files where site = ? and sha256 = ?", [name, digest]
+            ).fetchone()
+        )
         seen.add(digest)
         parsed.append((path, digest, None if known else read_trend_file(path, site)))
 
@@ -157,7 +165,9 @@ def ingest_files(con: Any, site: SiteConfig, files: Iterable[str | Path]) -> Ing
         if pf is None:
             results.append(FileResult(str(path), digest, skipped=True))
             continue
-        seq = int(con.execute("select coalesce(max(ingest_seq), 0) + 1 from raw_files").fetchone()[0])
+        seq = int(
+            con.execute("select coalesce(max(ingest_seq), 0) + 1 from raw_files").fetchone()[0]
+        )
         archived = paths.raw_archive_dir(name) / f"{digest[:16]}__{path.name}"
         if not archived.exists():
             shutil.copy2(path, archived)
@@ -165,12 +175,23 @@ def ingest_files(con: Any, site: SiteConfig, files: Iterable[str | Path]) -> Ing
             ["site", "sha256", "ingest_seq", "line", "point", "role", "ts_utc", "value"]
         ]
         quarantine = pf.quarantine.assign(site=name, sha256=digest, source_path=str(path))[
-            ["site", "sha256", "source_path", "line", "point", "raw_timestamp", "raw_value", "reason"]
+            [
+                "site",
+                "sha256",
+                "source_path",
+                "line",
+                "point",
+                "raw_timestamp",
+                "raw_value",
+                "reason",
+            ]
         ].astype({"raw_timestamp": str, "raw_value": str})
         con.execute("begin")
         try:
-            con.execute("insert into raw_trends select * from samples")
-            con.execute("insert into quarantine select * from quarantine")
+            con.register("new_samples", samples)
+            con.register("new_quarantine", quarantine)
+            con.execute("insert into raw_trends select * from new_samples")
+            con.execute("insert into quarantine select * from new_quarantine")
             con.execute(
                 "insert into raw_files values (?, ?, ?, ?, ?, now(), ?, ?, ?)",
                 [name, digest, str(path.resolve()), str(archived), seq, pf.rows_in, pf.rows_kept,
@@ -180,9 +201,14 @@ def ingest_files(con: Any, site: SiteConfig, files: Iterable[str | Path]) -> Ing
         except Exception:
             con.execute("rollback")
             raise
+        finally:
+            con.unregister("new_samples")
+            con.unregister("new_quarantine")
         reasons = dict(Counter(pf.quarantine["reason"]).most_common())
         results.append(
-            FileResult(str(path), digest, False, pf.rows_in, pf.rows_kept, pf.rows_quarantined, reasons)
+            FileResult(
+                str(path), digest, False, pf.rows_in, pf.rows_kept, pf.rows_quarantined, reasons
+            )
         )
     return IngestSummary(name, results)
 
@@ -194,7 +220,9 @@ def time_of_day_features(ts_utc: pd.Series, tz: str) -> tuple[np.ndarray, np.nda
     return np.sin(angle), np.cos(angle)
 
 
-def regime_labels(ts_utc: pd.Series, site: SiteConfig, extra: Iterable[tuple[str, pd.Timestamp]] = ()) -> pd.Series:
+def regime_labels(
+    ts_utc: pd.Series, site: SiteConfig, extra: Iterable[tuple[str, pd.Timestamp]] = ()
+) -> pd.Series:
     """Regime in force at each step: 'initial' before the first declared start."""
     starts = [(r.name, pd.Timestamp(r.start_date).tz_localize(site.tz)) for r in site.regimes]
     starts += [(n, pd.Timestamp(t)) for n, t in extra]
@@ -225,21 +253,33 @@ def write_clean(con: Any, site: SiteConfig, df: pd.DataFrame, parquet: Path | No
     parquet = parquet or paths.clean_parquet_path(site.site.name)
     parquet.parent.mkdir(parents=True, exist_ok=True)
     df.to_parquet(parquet, index=False)
-    con.execute("create table if not exists clean_15min as select ?::varchar as site, * from df limit 0", [site.site.name])
-    con.execute("delete from clean_15min where site = ?", [site.site.name])
-    con.execute("insert into clean_15min by name select ?::varchar as site, * from df", [site.site.name])
+    con.register("new_clean", df)
+    try:
+        con.execute(
+            "create table if not exists clean_15min as "
+            "select ''::varchar as site, * from new_clean limit 0"
+        )
+        con.execute("delete from clean_15min where site = ?", [site.site.name])
+        con.execute(
+            "insert into clean_15min by name select ?::varchar as site, * from new_clean",
+            [site.site.name],
+        )
+    finally:
+        con.unregister("new_clean")
     return parquet
 
 
-def load_clean(site: SiteConfig, files: Iterable[str | Path], database: str | Path | None = None) -> pd.DataFrame:
+def load_clean(
+    site: SiteConfig, files: Iterable[str | Path], database: str | Path | None = None
+) -> pd.DataFrame:
     """Clean table for `files`: read directly if they are clean parquet, else ingest them."""
-    files = [Path(f) for f in files]
-    if files and all(f.suffix == ".parquet" for f in files):
-        frames = [pd.read_parquet(f) for f in files]
+    paths_ = [Path(f) for f in files]
+    if paths_ and all(f.suffix == ".parquet" for f in paths_):
+        frames = [pd.read_parquet(f) for f in paths_]
         if all({"ts_utc", "zone_temp_c", "gap_flag"} <= set(fr.columns) for fr in frames):
             return pd.concat(frames).sort_values("ts_utc").reset_index(drop=True)
     with connect(database) as con:
-        ingest_files(con, site, files)
+        ingest_files(con, site, paths_)
         df = build_clean(con, site)
         write_clean(con, site, df)
     return df
@@ -247,5 +287,7 @@ def load_clean(site: SiteConfig, files: Iterable[str | Path], database: str | Pa
 
 def coverage_by_point(df: pd.DataFrame) -> dict[str, float]:
     """Share of steps with a measured (not filled, not missing) value, per clean column."""
-    cols = [ROLES[r][1] for r in ROLES if ROLES[r][1] in df.columns and df[ROLES[r][1]].notna().any()]
+    cols = [
+        ROLES[r][1] for r in ROLES if ROLES[r][1] in df.columns and df[ROLES[r][1]].notna().any()
+    ]
     return {c: float(df[c].notna().mean()) for c in cols}

@@ -23,6 +23,8 @@ def clean_overview_png(df: pd.DataFrame) -> bytes:
     for i in changes:
         for a in ax[:, 0]:
             a.axvline(t[i], color="k", ls="--", lw=1)
-        ax[0, 0].annotate(str(df["regime"][i]), (t[i], ax[0, 0].get_ylim()[1]), fontsize=8, va="top")
+        ax[0, 0].annotate(
+            str(df["regime"][i]), (t[i], ax[0, 0].get_ylim()[1]), fontsize=8, va="top"
+        )
     ax[0, 0].set_title("clean_15min")
     return plots.png_bytes(fig)

@@ -122,7 +122,9 @@ def _require_columns(path: Path, df: pd.DataFrame, needed: list[str], what: str)
         if len(df.columns) == 1:
             hint = " — only one column was found: is the delimiter right?"
         raise TrendFileError(
-            path, 1, f"missing {what} column(s) {', '.join(map(repr, missing))}; found {found}{hint}"
+            path,
+            1,
+            f"missing {what} column(s) {', '.join(map(repr, missing))}; found {found}{hint}",
         )
 
 
@@ -167,12 +169,16 @@ def _value_reasons(raw: pd.Series) -> tuple[pd.Series, pd.Series]:
     text = raw.astype(str).str.strip()
     value = pd.to_numeric(text, errors="coerce")
     reason = pd.Series(pd.NA, index=raw.index, dtype="object")
-    reason[value.isna() & (text != "") & ~text.str.lower().isin(["nan", "-nan"])] = "unparseable_value"
+    reason[value.isna() & (text != "") & ~text.str.lower().isin(["nan", "-nan"])] = (
+        "unparseable_value"
+    )
     reason[text.str.lower().isin(["nan", "-nan"]) | np.isinf(value.fillna(0))] = "non_finite_value"
     return value, reason
 
 
-def read_trend_file(path: str | Path, site: SiteConfig, now: pd.Timestamp | None = None) -> ParsedFile:
+def read_trend_file(
+    path: str | Path, site: SiteConfig, now: pd.Timestamp | None = None
+) -> ParsedFile:
     """Parse and validate one export against the site file."""
     path = Path(path)
     df = _read_table(path, site)
@@ -184,7 +190,10 @@ def read_trend_file(path: str | Path, site: SiteConfig, now: pd.Timestamp | None
         # Parse each line's timestamp once: its cells share it, and DST order is by line.
         per_line = long.drop_duplicates("line").set_index("line")["raw_timestamp"]
         lts, lreason = parse_timestamps(
-            per_line, site.site.timezone, site.trends.time_format, pd.Series("row", index=per_line.index)
+            per_line,
+            site.site.timezone,
+            site.trends.time_format,
+            pd.Series("row", index=per_line.index),
         )
         ts = pd.Series(lts.reindex(long["line"]).to_numpy(), index=long.index)
         ts_reason = pd.Series(lreason.reindex(long["line"]).to_numpy(), index=long.index)
@@ -195,7 +204,7 @@ def read_trend_file(path: str | Path, site: SiteConfig, now: pd.Timestamp | None
     value, v_reason = _value_reasons(long["raw_value"])
     role = long["point"].map(col_role)
     reason = ts_reason.copy()
-    reason = reason.fillna(pd.Series(np.where(role.isna(), "unmapped_point", None), index=long.index))
+    reason[role.isna() & reason.isna()] = "unmapped_point"
     reason = reason.fillna(v_reason)
 
     # Units to SI, then plausible ranges per role (site overrides the defaults).
@@ -219,8 +228,12 @@ def read_trend_file(path: str | Path, site: SiteConfig, now: pd.Timestamp | None
     reason[(ts > now + FUTURE_TOLERANCE) & reason.isna()] = "timestamp_in_future"
     good_ts = ts[reason.isna() & ts.notna()]
     if len(good_ts) > 20:
-        lo_q, hi_q = good_ts.quantile(0.01), good_ts.quantile(0.99)
-        outside = (ts < lo_q - SPAN_TOLERANCE) | (ts > hi_q + SPAN_TOLERANCE)
+        # Robust span: the bulk (interquartile range) stretched well past both ends, so a
+        # regular file keeps its first and last samples but a clock glitch stands out.
+        q1: pd.Timestamp = good_ts.quantile(0.25)  # type: ignore[assignment]
+        q3: pd.Timestamp = good_ts.quantile(0.75)  # type: ignore[assignment]
+        reach = 2 * (q3 - q1) + SPAN_TOLERANCE
+        outside = (ts < q1 - reach) | (ts > q3 + reach)
         reason[outside & reason.isna()] = "timestamp_outside_file_span"
 
     empty = long["raw_value"].astype(str).str.strip() == ""
@@ -262,8 +275,12 @@ def _duplicates(long: pd.DataFrame, wide: bool) -> pd.DataFrame:
     live = long[long["reason"].isna() & ~long["empty"]]
     if wide:
         # compare whole lines: same timestamp with the same values is a repeat
-        sig = live.sort_values("point").groupby("line").agg(
-            ts=("ts_utc", "first"), values=("value", lambda v: tuple(np.round(v.to_numpy(), 9)))
+        sig = (
+            live.sort_values("point")
+            .groupby("line")
+            .agg(
+                ts=("ts_utc", "first"), values=("value", lambda v: tuple(np.round(v.to_numpy(), 9)))
+            )
         )
         dup = sig.duplicated("ts", keep=False)
         if dup.any():

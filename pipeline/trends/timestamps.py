@@ -75,7 +75,9 @@ def parse_timestamps(
 ) -> tuple[pd.Series, pd.Series]:
     """Strings -> UTC timestamps and a per-row failure reason (NA where parsed)."""
     if has_offset(text):
-        utc = pd.to_datetime(text.astype(str).str.strip(), utc=True, format="ISO8601", errors="coerce")
+        utc = pd.to_datetime(
+            text.astype(str).str.strip(), utc=True, format="ISO8601", errors="coerce"
+        )
         reason = pd.Series(pd.NA, index=text.index, dtype="object")
     else:
         naive = parse_naive(text, time_format)

@@ -20,7 +20,7 @@ CallbackType = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
 
 _SIGNATURES: dict[str, tuple[object, list[object]]] = {
     # state.h
-    "stateNew": (ctypes.c_void_p, []),
+    "stateNewPython": (ctypes.c_void_p, []),
     "stateDelete": (None, [ctypes.c_void_p]),
     # runtime.h
     "energyplus": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(ctypes.c_char_p)]),
@@ -90,9 +90,12 @@ class EnergyPlusAPI:
 
     # -- lifetime --------------------------------------------------------------------------
     def state_new(self) -> int:
-        state = self._lib.stateNew()
+        # the "Python" constructor tells EnergyPlus it runs inside a Python process, so it
+        # neither starts nor (at stateDelete) finalises an embedded interpreter of its own;
+        # plain stateNew() crashes on stateDelete here.
+        state = self._lib.stateNewPython()
         if not state:
-            raise RuntimeError("EnergyPlus stateNew() returned NULL")
+            raise RuntimeError("EnergyPlus stateNewPython() returned NULL")
         return int(state)
 
     def state_delete(self, state: int) -> None:

@@ -1,0 +1,215 @@
+"""A corpus of bad exports: each gets one clear error, or quarantine with counts that add up."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline.site.config import SiteFileError, load_site
+from pipeline.trends.read import TrendFileError, read_trend_file
+from tests.trend_files import wide_frame, wide_site, write_wide
+
+
+def _parse(tmp_path: Path, df: pd.DataFrame, **site_kw):
+    site = load_site(wide_site(tmp_path, **site_kw))
+    return read_trend_file(write_wide(tmp_path, df), site)
+
+
+def _adds_up(pf) -> None:
+    assert pf.rows_in == pf.rows_kept + pf.rows_quarantined
+    assert len(pf.quarantine) == pf.rows_quarantined
+    assert pf.quarantine["reason"].notna().all()
+
+
+def test_clean_wide_file_keeps_every_row(tmp_path: Path) -> None:
+    pf = _parse(tmp_path, wide_frame())
+    assert (pf.rows_in, pf.rows_kept, pf.rows_quarantined) == (96, 96, 0)
+    zone = pf.samples[pf.samples["role"] == "zone_temp"]["value"]
+    assert zone.iloc[0] == pytest.approx((72 - 32) * 5 / 9)  # °F -> °C
+    load = pf.samples[pf.samples["role"] == "hvac_load"]["value"]
+    assert load.iloc[0] == pytest.approx(-2000.0)  # kW -> W
+
+
+def test_truncated_file_quarantines_the_cut_line(tmp_path: Path) -> None:
+    site = load_site(wide_site(tmp_path))
+    p = write_wide(tmp_path, wide_frame(periods=10))
+    text = p.read_text()
+    p.write_text(text[: text.rstrip("\n").rfind(",")])  # cut the last line mid-way, no newline
+    pf = read_trend_file(p, site)
+    _adds_up(pf)
+    assert pf.rows_in == 10 and pf.rows_quarantined == 1
+    assert pf.quarantine["reason"].tolist() == ["truncated_line"]
+    assert pf.quarantine["line"].tolist() == [11]
+
+
+def test_wrong_declared_delimiter_is_one_clear_error(tmp_path: Path) -> None:
+    site = load_site(wide_site(tmp_path, extra_trends='delimiter = ","'))
+    p = write_wide(tmp_path, wide_frame(), sep=";")
+    with pytest.raises(TrendFileError) as e:
+        read_trend_file(p, site)
+    msg = str(e.value)
+    assert str(p) in msg and "line 1" in msg and "'Time'" in msg and "delimiter" in msg
+
+
+def test_semicolon_file_is_sniffed_when_no_delimiter_is_declared(tmp_path: Path) -> None:
+    pf = _parse(tmp_path, wide_frame())
+    site = load_site(wide_site(tmp_path))
+    pf2 = read_trend_file(write_wide(tmp_path, wide_frame(), name="semi.csv", sep=";"), site)
+    assert pf2.rows_kept == pf.rows_kept == 96
+
+
+def test_missing_time_column(tmp_path: Path) -> None:
+    with pytest.raises(TrendFileError, match=r"line 1: missing time column\(s\) 'Time'"):
+        _parse(tmp_path, wide_frame().rename(columns={"Time": "Date"}))
+
+
+def test_unit_of_the_wrong_quantity_in_the_site_file(tmp_path: Path) -> None:
+    with pytest.raises(SiteFileError) as e:
+        load_site(wide_site(tmp_path, zone_unit="cfm"))
+    assert "site.toml" in str(e.value) and "points.zone_temp.unit" in str(e.value)
+
+
+def test_values_in_another_unit_than_declared_go_to_quarantine(tmp_path: Path) -> None:
+    # declared °C, logged in °F: 72 "°C" is no zone temperature
+    pf = _parse(tmp_path, wide_frame(), zone_unit="degC")
+    _adds_up(pf)
+    assert pf.rows_quarantined == 96
+    assert set(pf.quarantine["reason"]) == {"out_of_range"}
+
+
+def test_duplicate_timestamps_with_different_values(tmp_path: Path) -> None:
+    df = wide_frame(periods=8)
+    dup = df.iloc[[3]].copy()
+    dup["ZN-T"] = "99"  # a conflicting reading of the same instant
+    same = df.iloc[[5]].copy()  # an identical repeat
+    pf = _parse(tmp_path, pd.concat([df, dup, same]))
+    _adds_up(pf)
+    reasons = pf.quarantine["reason"].value_counts().to_dict()
+    assert reasons == {"duplicate_conflict": 2, "duplicate": 1}
+    assert pf.rows_in == 10 and pf.rows_kept == 7
+
+
+@pytest.mark.parametrize(
+    ("bad", "reason"),
+    [("nan", "non_finite_value"), ("inf", "non_finite_value"), ("-inf", "non_finite_value"),
+     ("n/a", "unparseable_value"), ("72,5", "unparseable_value"), ("ERR", "unparseable_value")],
+)  # fmt: skip
+def test_nan_inf_and_text_values(tmp_path: Path, bad: str, reason: str) -> None:
+    df = wide_frame(periods=6)
+    df.loc[2, "OA-T"] = bad
+    site = load_site(wide_site(tmp_path))
+    pf = read_trend_file(write_wide(tmp_path, df, sep="\t"), site)
+    _adds_up(pf)
+    assert pf.quarantine["reason"].tolist() == [reason]
+    assert pf.quarantine["line"].tolist() == [4]
+    assert f"OA-T={bad}" in pf.quarantine["raw_value"].iloc[0]
+
+
+def test_empty_cells_are_no_reading_not_an_error(tmp_path: Path) -> None:
+    df = wide_frame(periods=6)
+    df.loc[1, "SOL"] = ""
+    df.loc[2, ["ZN-T", "OA-T", "SOL", "OCC", "LOAD"]] = ""
+    pf = _parse(tmp_path, df)
+    _adds_up(pf)
+    assert pf.quarantine["reason"].tolist() == ["missing_value"]  # the all-empty line only
+    assert len(pf.samples[pf.samples["role"] == "solar"]) == 4
+
+
+def test_daylight_saving_autumn_file(tmp_path: Path) -> None:
+    # naive local time: 01:00-01:45 appears twice on 2024-11-03 in New York
+    local = pd.date_range(
+        "2024-11-03 00:00", "2024-11-03 03:45", freq="15min", tz="America/New_York"
+    )
+    df = wide_frame(periods=len(local))
+    df["Time"] = local.tz_localize(None).strftime("%m/%d/%Y %H:%M")
+    assert df["Time"].duplicated().sum() == 4
+    pf = _parse(tmp_path, df)
+    _adds_up(pf)
+    assert pf.rows_quarantined == 0
+    ts = pf.samples[pf.samples["role"] == "zone_temp"]["ts_utc"]
+    assert ts.is_unique and (ts.diff().dropna() == pd.Timedelta("15min")).all()
+    assert ts.iloc[0] == pd.Timestamp("2024-11-03 04:00", tz="UTC")
+
+
+def test_daylight_saving_spring_file(tmp_path: Path) -> None:
+    # the hour 02:00-02:59 does not exist on 2024-03-10; a correct export skips it
+    local = pd.date_range(
+        "2024-03-10 00:00", "2024-03-10 05:00", freq="15min", tz="America/New_York"
+    )
+    df = wide_frame(periods=len(local))
+    df["Time"] = local.tz_localize(None).strftime("%m/%d/%Y %H:%M")
+    bogus = df.iloc[[8]].copy()
+    bogus["Time"] = "03/10/2024 02:30"  # a clock that did not spring forward
+    pf = _parse(tmp_path, pd.concat([df, bogus]))
+    _adds_up(pf)
+    assert pf.quarantine["reason"].tolist() == ["nonexistent_local_time"]
+    ts = pf.samples[pf.samples["role"] == "zone_temp"]["ts_utc"].sort_values()
+    assert (ts.diff().dropna() == pd.Timedelta("15min")).all()
+
+
+def test_empty_file(tmp_path: Path) -> None:
+    site = load_site(wide_site(tmp_path))
+    p = tmp_path / "empty.csv"
+    p.write_text("")
+    with pytest.raises(TrendFileError, match=r"empty\.csv: file is empty"):
+        read_trend_file(p, site)
+
+
+def test_file_of_a_different_site(tmp_path: Path) -> None:
+    other = wide_frame().rename(
+        columns={"ZN-T": "RM204-T", "OA-T": "OAT", "SOL": "PYR", "OCC": "PC", "LOAD": "KW"}
+    )
+    with pytest.raises(TrendFileError, match="another site"):
+        _parse(tmp_path, other)
+
+
+def test_timestamps_in_the_future_or_outside_the_files_span(tmp_path: Path) -> None:
+    df = wide_frame(periods=50)
+    df.loc[10, "Time"] = "01/01/1970 00:00"  # a controller that lost its clock
+    df.loc[20, "Time"] = "06/03/2099 00:00"
+    df.loc[30, "Time"] = "31/31/2024 99:99"
+    pf = _parse(tmp_path, df)
+    _adds_up(pf)
+    assert dict(zip(pf.quarantine["line"], pf.quarantine["reason"], strict=True)) == {
+        12: "timestamp_outside_file_span",
+        22: "timestamp_in_future",
+        32: "unparseable_timestamp",
+    }
+
+
+def test_long_file_with_unknown_points_and_offsets(tmp_path: Path) -> None:
+    from tests.trend_files import LONG_SITE, write_site
+
+    site = load_site(write_site(tmp_path, LONG_SITE))
+    rows = [
+        ("2024-06-03T00:00:00-04:00", "RM1.ZN-T", "72.0"),
+        ("2024-06-03T00:07:00-04:00", "RM1.ZN-T", "72.5"),
+        ("2024-06-03T00:00:00-04:00", "AHU9.FAN", "1"),  # a point the site file does not map
+        ("2024-06-03T00:00:00-04:00", "OAT", "hot"),
+    ]
+    p = tmp_path / "long.csv"
+    pd.DataFrame(rows, columns=["timestamp", "point", "value"]).to_csv(p, index=False)
+    pf = read_trend_file(p, site)
+    _adds_up(pf)
+    assert pf.rows_in == 4 and pf.rows_kept == 2
+    assert sorted(pf.quarantine["reason"]) == ["unmapped_point", "unparseable_value"]
+    assert pf.samples["ts_utc"].iloc[0] == pd.Timestamp("2024-06-03 04:00", tz="UTC")
+
+
+def test_bad_site_files_name_file_and_key(tmp_path: Path) -> None:
+    base = wide_site(tmp_path).read_text()
+    cases = {
+        "missing role": (base.replace('occupancy    = { column = "OCC",   unit = "count" }\n', ""), "points: missing role(s) occupancy"),
+        "unknown unit": (base.replace('"W/m2"', '"lux"'), "points.solar.unit: unknown unit 'lux'"),
+        "bad date": (base + '[[regimes]]\nname = "x"\nstart = "2024-13-45"\n', "regimes.0.start"),
+        "bad zone": (base.replace("America/New_York", "Mars/Olympus"), "site.timezone: unknown time zone"),
+        "bad toml": (base + "[[[", "not valid TOML"),
+    }  # fmt: skip
+    for what, (text, expected) in cases.items():
+        p = tmp_path / f"{what.replace(' ', '_')}.toml"
+        p.write_text(text)
+        with pytest.raises(SiteFileError) as e:
+            load_site(p)
+        assert str(p) in str(e.value) and expected in str(e.value), (what, str(e.value))
