@@ -191,3 +191,37 @@ def test_cli_ingest_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert main(["ingest", "--site", str(tmp_path / "nope.toml"), str(empty)]) == 2
     good = write_wide(tmp_path, wide_frame())
     assert main(["ingest", "--site", str(site), str(good)]) == 0
+
+
+def test_declared_and_recorded_regimes_label_the_clean_table(tmp_path: Path) -> None:
+    from pipeline.trends import regimes
+
+    site_file = wide_site(tmp_path, extra_trends="")
+    site_file.write_text(
+        site_file.read_text() + '\n[[regimes]]\nname = "heat_lamps"\nstart = 2024-06-04\n'
+    )
+    site = load_site(site_file)
+    f = write_wide(tmp_path, wide_frame(periods=96 * 3))
+    with ingest.connect() as con:
+        ingest.ingest_files(con, site, [f])
+        df = ingest.build_clean(con, site)
+        assert (
+            df.loc[df["ts_utc"] < pd.Timestamp("2024-06-04 04:00", tz="UTC"), "regime"]
+            .eq("initial")
+            .all()
+        )
+        assert (
+            df.loc[df["ts_utc"] >= pd.Timestamp("2024-06-04 04:00", tz="UTC"), "regime"]
+            .eq("heat_lamps")
+            .all()
+        )
+        regimes.record_regime(
+            con, site, "drift_1", pd.Timestamp("2024-06-05 12:00"), source="residual_drift_sensor"
+        )
+        df = ingest.build_clean(con, site)
+    assert df["regime"].unique().tolist() == ["initial", "heat_lamps", "drift_1"]
+    assert (
+        df.loc[df["ts_utc"] >= pd.Timestamp("2024-06-05 16:00", tz="UTC"), "regime"]
+        .eq("drift_1")
+        .all()
+    )

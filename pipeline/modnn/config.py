@@ -34,6 +34,8 @@ class ModelConfig:
     decoder_len: int = 96
     # A second, slow state (thermal mass) coupled to the zone air; keeps the sign guarantee.
     thermal_mass: bool = True
+    # Whether the GRU also sees outdoor temperature (it always acts through the conductance).
+    gru_outdoor: bool = True
     # Physics-informed loss: MSE(T) + alpha * mean|dT_meas - dT_pred| (paper Eq 2-4).
     alpha: float = 0.3
     # Share of encoder steps that see the measured (not the predicted) temperature in training.

@@ -95,7 +95,8 @@ class PIModNN(nn.Module):
         self.f_a = ScalarNet(cfg.fa_hidden, cfg.constrained, False, w1=0.5, w2=0.05)
         self.f_b = ScalarNet(cfg.fb_hidden, cfg.constrained, True, w1=1.0, w2=0.3)
         # f_E: GRU disturbance module; the unconstrained variants also feed it x (paper f_E(x, w)).
-        n_in = N_W if cfg.constrained else N_W + 1
+        self.w_cols = slice(0 if cfg.gru_outdoor else 1, N_W)  # columns of w the GRU sees
+        n_in = N_W - self.w_cols.start + (0 if cfg.constrained else 1)
         # x out of the GRU: one fused call over the whole sequence; x in: one cell per step.
         self.gru = nn.GRU(n_in, cfg.fe_hidden, batch_first=True) if cfg.constrained else None
         self.gru_cell = None if cfg.constrained else nn.GRUCell(n_in, cfg.fe_hidden)
@@ -103,7 +104,7 @@ class PIModNN(nn.Module):
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
         # Feedback gains as shares of the f_A slope bound (logits: envelope, mass, rest).
-        self.gain_logits = nn.Parameter(torch.tensor([-3.0, -2.0, 0.0]))
+        self.gain_logits = nn.Parameter(torch.tensor([-1.0, -1.0, 0.0]))
         self.mass_logits = nn.Parameter(torch.tensor([-3.0, -5.0, 0.0]))
 
     def gains(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -122,7 +123,7 @@ class PIModNN(nn.Module):
         u = win[:, :n_steps, U]
         if u_horizon is not None:
             u = torch.cat([u[:, : e_len - 1], u_horizon], dim=1)
-        x_meas, t_out, w = win[:, :, X], win[:, :n_steps, T_OUT], win[:, :n_steps, W_SLICE]
+        x_meas, t_out, w = win[:, :, X], win[:, :n_steps, T_OUT], win[:, :n_steps, W_SLICE][..., self.w_cols]
         k, c, b, d = self.gains()
         fb = self.f_b(u)  # (N, steps): f_B depends on u alone, so all steps at once
         g, h = None, win.new_zeros(win.shape[0], self.cfg.fe_hidden)

@@ -25,6 +25,7 @@ import pandas as pd
 
 from pipeline import paths, sqlmodels
 from pipeline.site.config import SiteConfig
+from pipeline.trends import regimes
 from pipeline.trends.read import ParsedFile, read_trend_file
 from pipeline.trends.units import ROLES, default_kind
 
@@ -220,19 +221,6 @@ def time_of_day_features(ts_utc: pd.Series, tz: str) -> tuple[np.ndarray, np.nda
     return np.sin(angle), np.cos(angle)
 
 
-def regime_labels(
-    ts_utc: pd.Series, site: SiteConfig, extra: Iterable[tuple[str, pd.Timestamp]] = ()
-) -> pd.Series:
-    """Regime in force at each step: 'initial' before the first declared start."""
-    starts = [(r.name, pd.Timestamp(r.start_date).tz_localize(site.tz)) for r in site.regimes]
-    starts += [(n, pd.Timestamp(t)) for n, t in extra]
-    starts.sort(key=lambda x: x[1])
-    labels = pd.Series("initial", index=ts_utc.index, dtype="object")
-    for name, start in starts:
-        labels[ts_utc >= start] = name
-    return labels
-
-
 def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFrame:
     """Run the SQL models (unless Dagster already did) and assemble clean_15min for a site."""
     if run_sql:
@@ -244,7 +232,9 @@ def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFram
         raise ValueError(f"site {site.site.name!r}: no clean data (were any rows kept at ingest?)")
     df["ts_utc"] = pd.to_datetime(df["ts_utc"], utc=True)
     df["tod_sin"], df["tod_cos"] = time_of_day_features(df["ts_utc"], site.site.timezone)
-    df["regime"] = regime_labels(df["ts_utc"], site)
+    df["regime"] = regimes.regime_labels(
+        df["ts_utc"], regimes.all_boundaries(site, regimes.recorded_regimes(con, site))
+    )
     df["gap_flag"] = df["gap_flag"].astype("int8")
     return df[CLEAN_COLUMNS]
 

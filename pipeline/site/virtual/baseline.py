@@ -1,13 +1,13 @@
 """A rule-based AHU-VAV sequence in the spirit of ASHRAE Guideline 36, plus excitation.
 
-- Modes: occupied 6:00-18:00 (entered an hour early, a stand-in for G36 optimal start) and
-  unoccupied setback/setup, with setpoints a margin inside the site's comfort bounds.
+- Modes: occupied 6:00-18:00 (entered 1-4 h early by an optimal start that looks at how far
+  the zone is from the occupied band) and unoccupied setback/setup, with setpoints a margin inside the site's comfort bounds.
 - Two PI loops on zone temperature (cooling, heating) with outputs 0..1.
 - Cooling: supply airflow from the cooling loop between the occupied minimum and the
   maximum; supply-air temperature reset from the outdoor temperature (G36 5.16.2: 12.8 degC
   when it is warm outside, up to 18 degC when it is cool).
 - Heating: at minimum airflow the supply temperature rises with the heating loop up to
-  11 K above the space (G36's limit on discharge air), then airflow rises to half of max.
+  11 K above the space (G36's limit on discharge air), then airflow rises to the maximum.
 - Outdoor air at the G36 minimum while occupied, damper closed when unoccupied; optionally
   a differential dry-bulb economizer with a high limit.
 - Excitation: random, bounded, piecewise-constant perturbations of the outputs and, at
@@ -35,13 +35,16 @@ class BaselineSettings:
     comfort: Comfort = field(default_factory=Comfort)
     limits: Actuators = field(default_factory=Actuators)
     setpoint_margin_c: float = 0.5
-    prestart_hours: float = 1.0
+    # optimal start (G36 5.1.20 in spirit): begin conditioning early enough to reach the
+    # occupied band by its start, at an assumed recovery rate, between these limits
+    prestart_hours: tuple[float, float] = (1.0, 4.0)
+    recovery_k_per_hour: float = 1.5
     cool_sat_warm_c: float = 12.8  # SAT setpoint when outdoor >= reset_oat_high_c
     cool_sat_cool_c: float = 18.0  # SAT setpoint when outdoor <= reset_oat_low_c
     reset_oat_low_c: float = 15.6  # 60 degF
     reset_oat_high_c: float = 21.1  # 70 degF
     heat_rise_max_c: float = 11.0  # discharge at most 11 K (20 degF) above the space
-    heat_airflow_max_frac: float = 0.5
+    heat_airflow_max_frac: float = 1.0  # this AHU's heating design airflow is its maximum
     kp_per_k: float = 0.6
     ti_steps: float = 3.0  # integral time in 15-minute steps
     economizer: bool = False
@@ -95,7 +98,7 @@ class Guideline36Baseline:
     def act(self, obs: SiteObservation) -> AhuAction:
         s, c, lim = self.s, self.s.comfort, self.s.limits
         hour = obs.local_time.hour + obs.local_time.minute / 60.0
-        occupied_mode = is_occupied(hour + s.prestart_hours, c) or is_occupied(hour, c)
+        occupied_mode = is_occupied(hour, c) or is_occupied(hour + self._lead_hours(obs), c)
         low, high = (
             (c.occupied_low_c, c.occupied_high_c)
             if occupied_mode
@@ -135,6 +138,15 @@ class Guideline36Baseline:
         else:
             q, t_sup = 0.0, t_zone
         return clip_action(AhuAction(q, 0.0, t_sup), lim, occupied=False)
+
+    def _lead_hours(self, obs: SiteObservation) -> float:
+        s, c = self.s, self.s.comfort
+        gap = max(
+            c.occupied_low_c + s.setpoint_margin_c - obs.zone_temp_c,
+            obs.zone_temp_c - (c.occupied_high_c - s.setpoint_margin_c),
+            0.0,
+        )
+        return min(max(gap / s.recovery_k_per_hour, s.prestart_hours[0]), s.prestart_hours[1])
 
     def _deadband_supply(
         self, q: float, q_oa: float, t_zone: float, t_out: float, sat: float, heat_sp: float
@@ -182,7 +194,7 @@ class Excitation:
         self._doa = float(rng.uniform(0.0, s.outdoor_airflow_m3s))
         self._pulse = None
         if rng.random() < s.night_pulse_probability:
-            self._pulse = (float(rng.uniform(0.05, 0.2)), float(rng.uniform(13.0, 30.0)))
+            self._pulse = (float(rng.uniform(0.05, 0.15)), float(rng.uniform(15.0, 28.0)))
 
     def apply(
         self, action: AhuAction, obs: SiteObservation, comfort: Comfort, limits: Actuators
