@@ -2,7 +2,7 @@
 
 import dagster as dg
 
-from pipeline.defs import ingest, jobs, sql_assets
+from pipeline.defs import ingest, jobs, sql_assets, virtual_site
 from pipeline.defs.resources import resources
 from pipeline.defs.site_resource import SiteResource
 
@@ -11,6 +11,7 @@ from pipeline.defs.site_resource import SiteResource
 def defs() -> dg.Definitions:
     return dg.Definitions(
         assets=[
+            virtual_site.virtual_site_trends,
             ingest.raw_trends,
             *sql_assets.sql_model_assets(),
             ingest.clean_15min,

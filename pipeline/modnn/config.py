@@ -37,14 +37,14 @@ class ModelConfig:
     # Whether the GRU also sees outdoor temperature (it always acts through the conductance).
     gru_outdoor: bool = True
     # Physics-informed loss: MSE(T) + alpha * mean|dT_meas - dT_pred| (paper Eq 2-4).
-    alpha: float = 0.3
+    alpha: float = 3.0  # on model-scaled temperatures; weights the rare HVAC-off transients
     # Share of encoder steps that see the measured (not the predicted) temperature in training.
     encoder_teacher_ratio: float = 0.5
     lr: float = 0.01
     epochs: int = 200
     patience: int = 10
     batch_size: int = 256
-    weight_decay: float = 0.0
+    weight_decay: float = 1e-3
     grad_clip: float = 1.0
     seed: int = 0
     threads: int = 1  # one thread beats two for a model this small

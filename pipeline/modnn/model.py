@@ -56,7 +56,9 @@ class ScalarNet(nn.Module):
 
     def __init__(self, hidden: int, monotone: bool, zero_at_zero: bool, w1: float, w2: float):
         super().__init__()
-        self.monotone, self.zero_at_zero = monotone, zero_at_zero
+        self.monotone, self.zero_at_zero, self.linear = monotone, zero_at_zero, hidden == 0
+        if self.linear:  # hidden == 0: a (non-negative) gain, the simplest monotone map
+            hidden, w1 = 1, w1 * w2
         spread = torch.linspace(0.5, 1.5, hidden)  # distinct units, deterministic
         if monotone:  # raw parameters pass through softplus
             self.w1 = nn.Parameter(torch.log(torch.expm1(w1 * spread)))
@@ -75,10 +77,14 @@ class ScalarNet(nn.Module):
     def max_slope(self) -> Tensor:
         """Upper bound of |d out / d in| (tanh' <= 1)."""
         w1, w2 = self.weights()
+        if self.linear:
+            return w1[0].abs()
         return (w1 * w2).abs().sum()
 
     def forward(self, z: Tensor) -> Tensor:
         w1, w2 = self.weights()
+        if self.linear:
+            return z * w1[0] + (0.0 if self.zero_at_zero else self.b2)
         y = (torch.tanh(z.unsqueeze(-1) * w1 + self.b1) * w2).sum(-1)
         if self.zero_at_zero:  # f_B(0) = 0: no load, no heat
             return y - (torch.tanh(self.b1) * w2).sum()

@@ -132,7 +132,7 @@ def segment_ids(clean_df: pd.DataFrame) -> np.ndarray:
         if "regime" in clean_df
         else np.zeros(len(clean_df), str)
     )
-    ts = pd.DatetimeIndex(clean_df["ts_utc"])
+    ts = pd.DatetimeIndex(clean_df["ts_utc"]).as_unit("ns")
     brk = np.zeros(len(clean_df), bool)
     brk[1:] = (regime[1:] != regime[:-1]) | (np.diff(ts.asi8) != STEP.value) | gap[1:] | gap[:-1]
     seg = np.cumsum(brk)
@@ -158,7 +158,7 @@ def split_spans(
     missing = sorted(required - set(clean_df.columns))
     if missing:
         raise ValueError(f"clean data lacks column(s) {', '.join(missing)}")
-    ts = pd.DatetimeIndex(clean_df["ts_utc"])
+    ts = pd.DatetimeIndex(clean_df["ts_utc"]).as_unit("ns")
     if not ts.is_monotonic_increasing:
         raise ValueError("clean data must be sorted by ts_utc")
     first = 0

@@ -20,7 +20,7 @@ class GainsConfig:
     max_people: int = 5
     attendance: float = 0.85  # chance that each occupant comes on a weekday
     plug_w_per_person: float = 100.0
-    heat_lamp_w: float = 500.0  # fixed power of the lamps after the regime change
+    heat_lamp_w: float = 400.0  # fixed power of the lamps after the regime change
     lamp_hours: tuple[float, float] = (7.0, 18.0)  # local clock, weekdays
     regime_change: dt.date | None = None
 

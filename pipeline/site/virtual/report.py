@@ -72,9 +72,7 @@ def report_markdown(report: dict[str, Any]) -> str:
         f"| {m['month']} | {m['days']:g} | " + " | ".join(f"{m[k]:g}" for k, _ in keys) + " |"
         for m in report["months"]
     ]
-    total = f"| **all** | {report['days']:g} | " + " | ".join(
-        f"**{report[k]:g}**" for k, _ in keys
-    )
+    total = f"| **all** | {report['days']:g} | " + " | ".join(f"**{report[k]:g}**" for k, _ in keys)
     return "\n".join([head, rule, *rows, total + " |"])
 
 

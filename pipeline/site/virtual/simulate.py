@@ -8,14 +8,15 @@ from __future__ import annotations
 
 import datetime as dt
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 from zoneinfo import ZoneInfo
 
 import pandas as pd
 
-from pipeline.site.config import Actuators, Comfort
+from pipeline.paths import PROJECT_ROOT
+from pipeline.site.config import Actuators, Comfort, SiteConfig, load_site
 from pipeline.site.virtual.ahu import Controller, SiteObservation, air_side, clip_action
 from pipeline.site.virtual.baseline import (
     BaselineSettings,
@@ -31,16 +32,22 @@ from pipeline.site.virtual.trendlog import TrendLogSettings, write_trend_logs
 from pipeline.site.virtual.weather import WeatherFile, resolve
 from pipeline.trends.units import RHO_AIR
 
+SITE_FILE = PROJECT_ROOT / "sites" / "virtual_office.toml"
 DEFAULT_START = dt.date(2025, 5, 1)
-DEFAULT_REGIME_CHANGE = dt.date(2025, 7, 1)  # the `heat_lamps` regime of sites/virtual_office.toml
+DEFAULT_REGIME_CHANGE = dt.date(2025, 7, 1)  # the `heat_lamps` regime of the site file
 DEFAULT_DAYS = 120
 # G36 minimum outdoor air for the office (ASHRAE 62.1: 2.5 L/s per person for 5 people
-# + 0.3 L/s per m2 for 80 m2)
+# + 0.3 L/s per m2 for 80 m2); the site file carries the same value
 MIN_OUTDOOR_AIRFLOW_M3S = 0.0365
 
 
 def default_limits() -> Actuators:
     return Actuators(min_outdoor_airflow_m3s=MIN_OUTDOOR_AIRFLOW_M3S)
+
+
+def virtual_site() -> SiteConfig:
+    """The site file of the virtual site: its comfort bounds and actuator limits rule here."""
+    return load_site(SITE_FILE)
 
 
 @dataclass
@@ -155,8 +162,8 @@ def simulate_site(
     if days < 1:
         raise ValueError(f"days must be >= 1, got {days}")
     w = resolve(weather)
-    limits = default_limits()
-    comfort = Comfort()
+    site = virtual_site()
+    limits, comfort = site.actuators, site.comfort
     controller = Guideline36Baseline(
         BaselineSettings(comfort=comfort, limits=limits, economizer=economizer)
     )
@@ -172,9 +179,11 @@ def simulate_site(
         limits=limits,
     )
     t1 = time.perf_counter()
-    files, rows = write_trend_logs(
-        truth, Path(out_dir), w.timezone, trend_settings or TrendLogSettings(seed=seed + 2)
-    )
+    settings = trend_settings or TrendLogSettings(seed=seed + 2)
+    if w.timezone != site.site.timezone:
+        # the site file names one time zone; a different location's clock must carry offsets
+        settings = replace(settings, timestamps="offset")
+    files, rows = write_trend_logs(truth, Path(out_dir), w.timezone, settings)
     t2 = time.perf_counter()
     if truth_path is not None:
         Path(truth_path).parent.mkdir(parents=True, exist_ok=True)

@@ -195,4 +195,3 @@ def write_trend_logs(
         part.to_csv(path, index=False)
         files.append(path)
     return files, len(table)
-

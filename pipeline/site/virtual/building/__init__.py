@@ -1,0 +1,1 @@
+"""Model files of the virtual office (package data: office.idf, README.md)."""

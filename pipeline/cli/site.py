@@ -1,0 +1,117 @@
+"""`thermopilot site simulate --days N [--weather NAME] [--regime-change DATE] --out DIR`:
+run the EnergyPlus virtual site under the baseline and write its BMS trend exports."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+from pathlib import Path
+from typing import Any
+
+
+def _date_or_none(text: str) -> dt.date | None:
+    if text.lower() in {"none", "never", "off"}:
+        return None
+    try:
+        return dt.date.fromisoformat(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(
+            f"expected a date YYYY-MM-DD or 'none', got {text!r}"
+        ) from e
+
+
+def _date(text: str) -> dt.date:
+    try:
+        return dt.date.fromisoformat(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"expected a date YYYY-MM-DD, got {text!r}") from e
+
+
+def add_parser(sub: Any) -> None:
+    from pipeline.site.virtual.simulate import DEFAULT_REGIME_CHANGE, DEFAULT_START
+
+    site = sub.add_parser("site", help="the EnergyPlus virtual site")
+    site_sub = site.add_subparsers(dest="site_command", required=True, metavar="SUBCOMMAND")
+    p = site_sub.add_parser(
+        "simulate",
+        help="simulate the virtual office under the baseline and write BMS trend logs",
+        description="Run the virtual office (EnergyPlus) under the Guideline-36-style baseline "
+        "and write raw trend exports (long CSV, degF/CFM, change-of-value times).",
+    )
+    p.add_argument("--days", type=int, required=True, metavar="N", help="days to simulate")
+    p.add_argument(
+        "--weather",
+        default="dulles",
+        metavar="NAME",
+        help="shipped TMY3 file: dulles (default), chicago, tampa, golden, san_francisco, "
+        "or a path to an .epw",
+    )
+    p.add_argument(
+        "--regime-change",
+        type=_date_or_none,
+        default=DEFAULT_REGIME_CHANGE,
+        metavar="DATE",
+        help=f"occupants leave, heat lamps replace them (default {DEFAULT_REGIME_CHANGE}; "
+        "'none' for no change)",
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the CSVs")
+    p.add_argument(
+        "--start", type=_date, default=DEFAULT_START, metavar="DATE",
+        help=f"first simulated day (default {DEFAULT_START})",
+    )  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of gains, excitation and logger")
+    p.add_argument("--economizer", action="store_true", help="add a dry-bulb economizer")
+    p.add_argument(
+        "--no-excitation", action="store_true", help="the plain baseline, no perturbations"
+    )
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the report as JSON here")
+    p.add_argument("--truth", type=Path, metavar="PATH", help="also write the ground truth parquet")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipeline.cli import UsageError
+    from pipeline.site.virtual.engine import EnergyPlusError
+    from pipeline.site.virtual.report import format_report
+    from pipeline.site.virtual.simulate import simulate_site
+    from pipeline.site.virtual.weather import resolve
+
+    if args.days < 1:
+        raise UsageError(f"--days must be at least 1, got {args.days}")
+    try:
+        resolve(args.weather)
+    except ValueError as e:
+        raise UsageError(str(e)) from e
+    if args.regime_change is not None and not (
+        args.start <= args.regime_change < args.start + dt.timedelta(days=args.days)
+    ):
+        print(f"note: regime change {args.regime_change} is outside the simulated span")
+    try:
+        result = simulate_site(
+            days=args.days,
+            weather=args.weather,
+            regime_change=args.regime_change,
+            out_dir=args.out,
+            seed=args.seed,
+            economizer=args.economizer,
+            excitation=not args.no_excitation,
+            start=args.start,
+            truth_path=args.truth,
+        )
+    except EnergyPlusError as e:
+        raise UsageError(str(e).splitlines()[0] + " (see the EnergyPlus error file)") from e
+    span = f"{args.start} + {args.days} days, weather {result.weather.name} ({result.weather.city})"
+    print(f"simulated {span} in {result.seconds['simulate']:.1f} s")
+    for f in result.files:
+        print(f"wrote {f} ({f.stat().st_size / 1e3:.0f} kB)")
+    print(f"{result.rows} trend rows in {len(result.files)} file(s)")
+    if args.truth:
+        print(f"wrote ground truth {args.truth}")
+    print(format_report(result.report))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        payload = {**result.report, "files": [str(f) for f in result.files], "rows": result.rows}
+        args.json.write_text(json.dumps(payload, indent=2), encoding="utf-8")
+        print(f"wrote {args.json}")
+    return 0
