@@ -2,7 +2,7 @@
 
 import dagster as dg
 
-from pipeline.defs import ingest, jobs, sql_assets, virtual_site
+from pipeline.defs import ingest, jobs, model, sql_assets, virtual_site
 from pipeline.defs.resources import resources
 from pipeline.defs.site_resource import SiteResource
 
@@ -15,11 +15,15 @@ def defs() -> dg.Definitions:
             ingest.raw_trends,
             *sql_assets.sql_model_assets(),
             ingest.clean_15min,
+            model.regime_windows,
+            model.pimodnn_model,
+            model.consistency_report,
         ],
         asset_checks=[
             ingest.clean_15min_regular,
             ingest.clean_15min_ranges,
             ingest.clean_15min_coverage,
+            *model.MODEL_CHECKS,
         ],
         jobs=[jobs.demo_job],
         resources={**resources(), "site": SiteResource()},

@@ -62,7 +62,9 @@ class _Toy(torch.nn.Module):
         self.a = a
         self.cfg = type("C", (), {"encoder_len": 2, "decoder_len": d})()
 
-    def forward(self, win: torch.Tensor, u: torch.Tensor | None = None, teacher_ratio: float = 1.0) -> torch.Tensor:
+    def forward(
+        self, win: torch.Tensor, u: torch.Tensor | None = None, teacher_ratio: float = 1.0
+    ) -> torch.Tensor:
         u = win[:, 1:-1, 1] if u is None else u
         return self.a * torch.cumsum(u, dim=1)
 

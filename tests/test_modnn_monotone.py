@@ -9,15 +9,32 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.consistency.metrics import horizon_jacobian, wrong_sign
-from pipeline.modnn.config import ModelConfig
+from pipeline.modnn.config import ModelConfig, Variant
 from pipeline.modnn.model import build_model
 from pipeline.modnn.windows import FEATURES
 
-E, D = 12, 12  # short encoder/decoder keep each example fast; the argument does not depend on length
+E, D = (
+    12,
+    12,
+)  # short encoder/decoder keep each example fast; the argument does not depend on length
 
 
-def _randomised(variant: str, seed: int, scale: float, thermal_mass: bool, fb_hidden: int) -> torch.nn.Module:
-    cfg = ModelConfig(variant=variant, encoder_len=E, decoder_len=D, thermal_mass=thermal_mass, fb_hidden=fb_hidden)  # type: ignore[arg-type]
+def _randomised(
+    variant: Variant,
+    seed: int,
+    scale: float,
+    thermal_mass: bool,
+    fb_hidden: int,
+    gru_outdoor: bool = True,
+) -> torch.nn.Module:
+    cfg = ModelConfig(
+        variant=variant,
+        encoder_len=E,
+        decoder_len=D,
+        thermal_mass=thermal_mass,
+        fb_hidden=fb_hidden,
+        gru_outdoor=gru_outdoor,
+    )
     model = build_model(cfg).double().eval()
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():  # arbitrary raw parameters, far from the initialisation
@@ -36,16 +53,17 @@ params = st.tuples(
     st.integers(0, 2**31 - 1),
     st.floats(0.01, 6.0),  # parameter scale
     st.floats(0.1, 10.0),  # input amplitude
-    st.booleans(),
-    st.sampled_from([0, 1, 3]),
+    st.booleans(),  # thermal mass state
+    st.sampled_from([0, 1, 3]),  # f_B hidden units (0: a plain non-negative gain)
+    st.booleans(),  # GRU sees outdoor temperature
 )
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params, st.integers(0, D - 1), st.floats(1e-3, 20.0))
 def test_raising_any_load_never_lowers_any_temperature(p, step, delta) -> None:
-    variant, seed, scale, amp, mass, fb_hidden = p
-    model = _randomised(variant, seed, scale, mass, fb_hidden)
+    variant, seed, scale, amp, mass, fb_hidden, gru_outdoor = p
+    model = _randomised(variant, seed, scale, mass, fb_hidden, gru_outdoor)
     win = _windows(seed, 8, amp)
     u = win[:, E - 1 : E - 1 + D, 1].clone()
     with torch.no_grad():
@@ -69,7 +87,9 @@ def test_jacobian_is_non_negative_for_any_parameters(variant, seed, scale) -> No
     model = _randomised(variant, seed, scale, True, 3)
     jac = horizon_jacobian(model, _windows(seed, 6, 3.0))
     assert wrong_sign(jac)["wrong_sign_fraction"] == 0.0
-    assert (torch.triu(torch.ones(D, D), 1).bool() & (jac != 0)).sum() == 0  # no effect backwards in time
+    assert (
+        torch.triu(torch.ones(D, D), 1).bool() & (jac != 0)
+    ).sum() == 0  # no effect backwards in time
 
 
 def test_encoder_history_load_also_monotone() -> None:
@@ -99,7 +119,7 @@ def test_unconstrained_variants_can_violate(variant: str) -> None:
 
 
 def test_zero_load_is_zero_heat() -> None:
-    model = _randomised("pimodnn", 3, 2.0, True, 3)
+    f_b = _randomised("pimodnn", 3, 2.0, True, 3).get_submodule("f_b")
     with torch.no_grad():
-        assert float(model.f_b(torch.zeros(5, dtype=torch.float64)).abs().max()) == 0.0
-        assert float(model.f_b(torch.tensor([-1e-3], dtype=torch.float64))) < 0.0  # cooling cools
+        assert float(f_b(torch.zeros(5, dtype=torch.float64)).abs().max()) == 0.0
+        assert float(f_b(torch.tensor([-1e-3], dtype=torch.float64))) < 0.0  # cooling cools

@@ -85,7 +85,11 @@ def test_scaler_zero_load_stays_zero_and_uses_train_only() -> None:
 
 
 def test_config_flags() -> None:
-    flags = {v: (c.structure, c.physics_loss, c.constrained) for v in ("pimodnn", "modnn_c", "modnn_l", "modnn_lc", "lstm") for c in [ModelConfig(variant=v)]}  # type: ignore[arg-type]
+    flags = {
+        v: (c.structure, c.physics_loss, c.constrained)
+        for v in ("pimodnn", "modnn_c", "modnn_l", "modnn_lc", "lstm")
+        for c in [ModelConfig(variant=v)]
+    }  # type: ignore[arg-type]
     assert flags == {
         "pimodnn": (True, True, True),
         "modnn_c": (True, True, False),

@@ -19,7 +19,9 @@ def add_parser(subparsers: Any) -> None:
         "train, then validation (early stopping), then test.",
     )
     p.add_argument("--site", required=True, type=Path, help="site file (TOML)")
-    p.add_argument("--data", required=True, nargs="+", type=Path, metavar="FILE", help="trend export(s)")
+    p.add_argument(
+        "--data", required=True, nargs="+", type=Path, metavar="FILE", help="trend export(s)"
+    )
     p.add_argument("--train-days", required=True, type=float)
     p.add_argument("--val-days", required=True, type=float)
     p.add_argument("--test-days", required=True, type=float)
@@ -30,8 +32,12 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--patience", type=int, help="early-stopping patience (default 10)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest here)")
     p.add_argument("--regime", help="count days from the start of this regime")
-    p.add_argument("--report", type=Path, metavar="DIR", help="write report.md, report.json and plots")
-    p.add_argument("--save", type=Path, metavar="DIR", help="save the fitted model (state_dict + JSON)")
+    p.add_argument(
+        "--report", type=Path, metavar="DIR", help="write report.md, report.json and plots"
+    )
+    p.add_argument(
+        "--save", type=Path, metavar="DIR", help="save the fitted model (state_dict + JSON)"
+    )
     p.add_argument("--quiet", action="store_true", help="no per-epoch progress lines")
     p.set_defaults(handler=run_fit)
 
@@ -62,8 +68,8 @@ def run_fit(args: argparse.Namespace) -> int:
         from pipeline.trends.ingest import load_clean
 
         clean = load_clean(site, args.data)
-    except (ValueError, OSError) as e:
-        return _error(str(e).splitlines()[0])
+    except Exception as e:  # any unreadable input: one line, exit code 2
+        return _error((str(e).splitlines() or [type(e).__name__])[0])
     changes: dict[str, Any] = {"variant": args.variant, "seed": args.seed, "threads": args.threads}
     if args.epochs is not None:
         changes["epochs"] = args.epochs
@@ -71,7 +77,9 @@ def run_fit(args: argparse.Namespace) -> int:
         changes["patience"] = args.patience
     try:
         cfg = ModelConfig(**changes)
-        spans = split_spans(clean, args.train_days, args.val_days, args.test_days, regime=args.regime)
+        spans = split_spans(
+            clean, args.train_days, args.val_days, args.test_days, regime=args.regime
+        )
     except ValueError as e:
         return _error(str(e))
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -38,10 +39,12 @@ STEPS_PER_HOUR = 4
 LEADS = {"1h": 1, "6h": 6, "24h": 24}  # lead time in hours -> horizon step index h*4 - 1
 
 
-def rolling_errors(pred_c: np.ndarray, meas_c: np.ndarray) -> dict[str, object]:
+def rolling_errors(pred_c: np.ndarray, meas_c: np.ndarray) -> dict[str, Any]:
     """MAE/RMSE over every (window, step) of the rolling free-run predictions, and by lead."""
     if pred_c.shape != meas_c.shape or pred_c.ndim != 2:
-        raise ValueError(f"expected two (N, D) arrays of one shape, got {pred_c.shape} and {meas_c.shape}")
+        raise ValueError(
+            f"expected two (N, D) arrays of one shape, got {pred_c.shape} and {meas_c.shape}"
+        )
     err = pred_c - meas_c
     mae_lead = np.abs(err).mean(0)
     rmse_lead = np.sqrt((err**2).mean(0))
@@ -49,8 +52,12 @@ def rolling_errors(pred_c: np.ndarray, meas_c: np.ndarray) -> dict[str, object]:
     return {
         "mae_c": float(np.abs(err).mean()),
         "rmse_c": float(np.sqrt((err**2).mean())),
-        "mae_by_lead_c": {k: float(mae_lead[h * STEPS_PER_HOUR - 1]) for k, h in LEADS.items() if h * 4 <= d},
-        "rmse_by_lead_c": {k: float(rmse_lead[h * STEPS_PER_HOUR - 1]) for k, h in LEADS.items() if h * 4 <= d},
+        "mae_by_lead_c": {
+            k: float(mae_lead[h * STEPS_PER_HOUR - 1]) for k, h in LEADS.items() if h * 4 <= d
+        },
+        "rmse_by_lead_c": {
+            k: float(rmse_lead[h * STEPS_PER_HOUR - 1]) for k, h in LEADS.items() if h * 4 <= d
+        },
         "mae_by_step_c": mae_lead,
         "rmse_by_step_c": rmse_lead,
     }
@@ -88,10 +95,18 @@ def trv(traj_c: np.ndarray, levels_kw: Sequence[float]) -> TRVResult:
     return TRVResult(plus + minus, plus, minus, by_pair, int(bad.sum()))
 
 
-def response_sweep(model: nn.Module, win: Tensor, levels_model: Sequence[float], chunk: int = 2048) -> Tensor:
+def _lengths(model: nn.Module) -> tuple[int, int]:
+    """(encoder_len, decoder_len) of a model built from a ModelConfig (its `cfg`)."""
+    cfg: Any = model.cfg
+    return int(cfg.encoder_len), int(cfg.decoder_len)
+
+
+def response_sweep(
+    model: nn.Module, win: Tensor, levels_model: Sequence[float], chunk: int = 2048
+) -> Tensor:
     """(K, N, D) rollouts with the horizon's HVAC input held at each level (model units)."""
     model.eval()
-    d = model.cfg.decoder_len  # type: ignore[union-attr]
+    d = _lengths(model)[1]
     out = []
     with torch.no_grad():
         for level in levels_model:
@@ -110,8 +125,7 @@ def horizon_jacobian(model: nn.Module, win: Tensor, chunk: int = 512) -> Tensor:
     the D passes are batched (vmap over grad_outputs) where the ops allow, else looped.
     """
     model.eval()
-    e_len = model.cfg.encoder_len  # type: ignore[union-attr]
-    d = model.cfg.decoder_len  # type: ignore[union-attr]
+    e_len, d = _lengths(model)
     rows = []
     for s in range(0, win.shape[0], chunk):
         w = win[s : s + chunk]
@@ -130,7 +144,7 @@ def horizon_jacobian(model: nn.Module, win: Tensor, chunk: int = 512) -> Tensor:
     return torch.cat(rows) if rows else win.new_zeros(0, d, d)
 
 
-def wrong_sign(jac: Tensor) -> dict[str, object]:
+def wrong_sign(jac: Tensor) -> dict[str, Any]:
     """Share of (window, i, j <= i) Jacobian entries with dT/du < 0, and a (D, D) map of it."""
     d = jac.shape[-1]
     causal = torch.tril(torch.ones(d, d, dtype=torch.bool))

@@ -1,107 +1,24 @@
-"""Evaluate a fitted model on the test span and write the consistency report (JSON, Markdown, PNG)."""
+"""The consistency report of an `Evaluation`: JSON, Markdown and PNG plots (matplotlib Agg)."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-import torch
 
-from pipeline.consistency import metrics as M
-from pipeline.modnn.train import ModelBundle, predict
-from pipeline.modnn.windows import Spans, prepare
+from pipeline.consistency.evaluate import DEFAULT_LEVELS_KW, Evaluation, evaluate, evaluate_full
 
-DEFAULT_LEVELS_KW = (-4.0, -2.0, 0.0, 2.0, 4.0)
-
-
-@dataclass
-class Evaluation:
-    """The JSON-ready metrics and the arrays the plots need."""
-
-    metrics: dict[str, Any]
-    ts_start: np.ndarray  # horizon start time of each test window (UTC)
-    pred_c: np.ndarray  # (N, D)
-    meas_c: np.ndarray  # (N, D)
-    sweep_c: np.ndarray  # (K, N, D)
-    levels_kw: tuple[float, ...]
-    mae_by_step_c: np.ndarray
-    wrong_sign_map: np.ndarray
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-def evaluate_full(
-    bundle: ModelBundle,
-    clean_df: pd.DataFrame,
-    spans: Spans,
-    site_levels_kw: Sequence[float] = DEFAULT_LEVELS_KW,
-    jacobian_windows: int | None = None,
-) -> Evaluation:
-    """Rolling accuracy, TRV sweep and Jacobian sign check over every test window."""
-    cfg, sc, model = bundle.config, bundle.scaler, bundle.model
-    prev = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    try:
-        win_np, starts = prepare(clean_df, spans, sc, cfg.encoder_len, cfg.decoder_len)["test"]
-        if len(starts) == 0:
-            raise ValueError(f"no complete {cfg.window_len}-step window in the test span")
-        win = torch.from_numpy(win_np)
-        e = cfg.encoder_len
-        pred_c = sc.temp_to_c(predict(model, win).numpy().astype(np.float64))
-        meas_c = sc.temp_to_c(win_np[:, e:, 0].astype(np.float64))
-        acc = M.rolling_errors(pred_c, meas_c)
-        levels = tuple(float(v) for v in site_levels_kw)
-        sweep = M.response_sweep(model, win, [sc.load_to_model(lv * 1000.0) for lv in levels])
-        sweep_c = sc.temp_to_c(sweep.numpy().astype(np.float64))
-        t = M.trv(sweep_c, levels)
-        jw = win if jacobian_windows is None else win[:: max(1, len(win) // jacobian_windows)]
-        ws = M.wrong_sign(M.horizon_jacobian(model, jw))
-    finally:
-        torch.set_num_threads(prev)
-    ts = pd.DatetimeIndex(clean_df["ts_utc"]).to_numpy()
-    metrics = {
-        "variant": cfg.variant,
-        "mae_c": acc["mae_c"],
-        "rmse_c": acc["rmse_c"],
-        "mae_by_lead_c": acc["mae_by_lead_c"],
-        "rmse_by_lead_c": acc["rmse_by_lead_c"],
-        "trv_ch": t.trv_ch,
-        "trv_plus_ch": t.trv_plus_ch,
-        "trv_minus_ch": t.trv_minus_ch,
-        "trv_by_pair_ch": t.by_pair_ch,
-        "trv_violating_windows": t.violating_windows,
-        "levels_kw": list(levels),
-        "wrong_sign_fraction": ws["wrong_sign_fraction"],
-        "jacobian_entries": ws["jacobian_entries"],
-        "jacobian_windows": int(len(jw)),
-        "n_test_windows": int(len(starts)),
-        "horizon_steps": cfg.decoder_len,
-        "spans": spans.to_dict(),
-    }
-    return Evaluation(
-        metrics=metrics,
-        ts_start=ts[starts + e],
-        pred_c=pred_c,
-        meas_c=meas_c,
-        sweep_c=sweep_c,
-        levels_kw=levels,
-        mae_by_step_c=np.asarray(acc["mae_by_step_c"]),
-        wrong_sign_map=np.asarray(ws["wrong_sign_map"]),
-    )
-
-
-def evaluate(
-    model_bundle: ModelBundle,
-    clean_df: pd.DataFrame,
-    spans: Spans,
-    site_levels_kw: Sequence[float] = DEFAULT_LEVELS_KW,
-) -> dict[str, Any]:
-    """The machine-readable metrics (the issue's JSON keys) of `evaluate_full`."""
-    return evaluate_full(model_bundle, clean_df, spans, site_levels_kw).metrics
+__all__ = [
+    "DEFAULT_LEVELS_KW",
+    "Evaluation",
+    "build_report",
+    "evaluate",
+    "evaluate_full",
+    "verdict",
+]
 
 
 def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
@@ -119,10 +36,20 @@ def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
     ax.plot(ts, ev.meas_c[:, 0], color="green", lw=1.2, label="measured")
     for lead, style in ((4, ":"), (d, "--")):
         shifted = ts + pd.Timedelta(minutes=15 * (lead - 1))
-        ax.plot(shifted, ev.pred_c[:, lead - 1], style, color="red", lw=1, label=f"predicted {lead / 4:g} h ahead")
+        ax.plot(
+            shifted,
+            ev.pred_c[:, lead - 1],
+            style,
+            color="red",
+            lw=1,
+            label=f"predicted {lead / 4:g} h ahead",
+        )
     ax.set_ylabel("zone temperature [°C]")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(f"{ev.metrics['variant']}: rolling MAE {ev.metrics['mae_c']:.3f} °C over {d}-step horizons")
+    fig.autofmt_xdate()
+    ax.set_title(
+        f"{ev.metrics['variant']}: rolling MAE {ev.metrics['mae_c']:.3f} °C over {d}-step horizons"
+    )
     paths["prediction"] = out / "prediction.png"
 
     # 2) response to the fixed load levels (paper Fig 7) for one window: the hottest test day.
@@ -132,11 +59,18 @@ def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
     hours = np.arange(1, d + 1) / 4
     cmap = plt.get_cmap("coolwarm")
     for k, lv in enumerate(ev.levels_kw):
-        ax.plot(hours, ev.sweep_c[k, n], color=cmap(k / max(len(ev.levels_kw) - 1, 1)), label=f"{lv:+g} kW")
+        ax.plot(
+            hours,
+            ev.sweep_c[k, n],
+            color=cmap(k / max(len(ev.levels_kw) - 1, 1)),
+            label=f"{lv:+g} kW",
+        )
     ax.plot(hours, ev.meas_c[n], color="green", lw=1.5, label="measured")
     ax.set_xlabel("hours ahead")
     ax.set_ylabel("zone temperature [°C]")
-    ax.set_title(f"response to HVAC levels, window from {ts[n]:%Y-%m-%d %H:%M} UTC (TRV {ev.metrics['trv_ch']:.3g} °C·h)")
+    ax.set_title(
+        f"response to HVAC levels, window from {ts[n]:%Y-%m-%d %H:%M} UTC (TRV {ev.metrics['trv_ch']:.3g} °C·h)"
+    )
     ax.legend(fontsize=8)
     paths["response"] = out / "response.png"
     figs.append((fig, paths["response"]))
@@ -152,10 +86,18 @@ def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
 
     # 4) Jacobian sign map: share of windows with dT[i]/du[j] < 0.
     fig, ax = plt.subplots(figsize=(4.8, 4.2))
-    im = ax.imshow(ev.wrong_sign_map, origin="lower", vmin=0, vmax=max(1e-9, float(ev.wrong_sign_map.max())), cmap="Reds")
+    im = ax.imshow(
+        ev.wrong_sign_map,
+        origin="lower",
+        vmin=0,
+        vmax=max(1e-9, float(ev.wrong_sign_map.max())),
+        cmap="Reds",
+    )
     ax.set_xlabel("input step j (HVAC load)")
     ax.set_ylabel("output step i (temperature)")
-    ax.set_title(f"share of windows with dT/du < 0\n(overall {ev.metrics['wrong_sign_fraction']:.2%})")
+    ax.set_title(
+        f"share of windows with dT/du < 0\n(overall {ev.metrics['wrong_sign_fraction']:.2%})"
+    )
     fig.colorbar(im, ax=ax)
     paths["jacobian_sign"] = out / "jacobian_sign.png"
     figs.append((fig, paths["jacobian_sign"]))
@@ -171,7 +113,11 @@ def verdict(metrics: dict[str, Any], mae_threshold_c: float = 0.5) -> list[tuple
     """The paper's guideline steps 1-2 as pass/fail with the reason."""
     m = metrics
     return [
-        ("accurate enough", m["mae_c"] <= mae_threshold_c, f"rolling MAE {m['mae_c']:.3f} °C vs gate {mae_threshold_c} °C"),
+        (
+            "accurate enough",
+            m["mae_c"] <= mae_threshold_c,
+            f"rolling MAE {m['mae_c']:.3f} °C vs gate {mae_threshold_c} °C",
+        ),
         (
             "physically consistent",
             m["trv_ch"] == 0 and m["wrong_sign_fraction"] == 0,
@@ -181,7 +127,10 @@ def verdict(metrics: dict[str, Any], mae_threshold_c: float = 0.5) -> list[tuple
 
 
 def build_report(
-    evaluation: Evaluation, out_dir: str | Path, fit_summary: dict[str, Any] | None = None, mae_threshold_c: float = 0.5
+    evaluation: Evaluation,
+    out_dir: str | Path,
+    fit_summary: dict[str, Any] | None = None,
+    mae_threshold_c: float = 0.5,
 ) -> tuple[dict[str, Any], Path, list[Path]]:
     """Write report.json, report.md and the PNG plots into out_dir; return (dict, md path, pngs)."""
     out = Path(out_dir)

@@ -45,6 +45,9 @@ class ModelConfig:
     patience: int = 10
     batch_size: int = 256
     weight_decay: float = 1e-3
+    # Apply weight decay to the physical gains too (pulls them to arbitrary values), or only to
+    # the black-box parts (GRU, its head, the LSTM).
+    decay_physics: bool = False
     grad_clip: float = 1.0
     seed: int = 0
     threads: int = 1  # one thread beats two for a model this small

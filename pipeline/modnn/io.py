@@ -16,7 +16,7 @@ from torch import Tensor, nn
 from pipeline.modnn.config import ModelConfig
 from pipeline.modnn.model import build_model
 from pipeline.modnn.train import ModelBundle
-from pipeline.modnn.windows import FEATURES, T_OUT, U, X, Scaler
+from pipeline.modnn.windows import FEATURES, T_OUT, Scaler, U, X
 
 WEIGHTS, META = "model_state.pt", "model.json"
 
@@ -25,7 +25,11 @@ def save_bundle(bundle: ModelBundle, directory: str | Path) -> Path:
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     torch.save(bundle.model.state_dict(), d / WEIGHTS)
-    meta = {"config": bundle.config.to_dict(), "scaler": bundle.scaler.to_dict(), "features": list(FEATURES)}
+    meta = {
+        "config": bundle.config.to_dict(),
+        "scaler": bundle.scaler.to_dict(),
+        "features": list(FEATURES),
+    }
     (d / META).write_text(json.dumps(meta, indent=2))
     return d
 
@@ -43,6 +47,9 @@ def load_bundle(directory: str | Path) -> ModelBundle:
 class ZoneModel(nn.Module):
     """A bundle in physical units: (N, L, 7) windows -> (N, decoder_len) degC."""
 
+    scale: Tensor
+    shift: Tensor
+
     def __init__(self, bundle: ModelBundle):
         super().__init__()
         self.core = bundle.model
@@ -52,7 +59,11 @@ class ZoneModel(nn.Module):
         shift = torch.zeros(len(FEATURES))
         for col in (X, T_OUT):
             scale[col], shift[col] = 1.0 / sc.temp_std, -sc.temp_mean / sc.temp_std
-        scale[U], scale[3], scale[4] = 1.0 / sc.load_scale_w, 1.0 / sc.solar_scale, 1.0 / sc.occ_scale
+        scale[U], scale[3], scale[4] = (
+            1.0 / sc.load_scale_w,
+            1.0 / sc.solar_scale,
+            1.0 / sc.occ_scale,
+        )
         self.register_buffer("scale", scale)
         self.register_buffer("shift", shift)
         self.temp_mean, self.temp_std = sc.temp_mean, sc.temp_std

@@ -45,7 +45,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from pipeline.modnn.config import ModelConfig
-from pipeline.modnn.windows import FEATURES, T_OUT, U, W_SLICE, X
+from pipeline.modnn.windows import FEATURES, T_OUT, W_SLICE, U, X
 
 N_W = len(FEATURES) - 2  # disturbance inputs: outdoor temp, solar, occupancy, tod_sin, tod_cos
 _MARGIN = 0.95  # bound on the summed feedback gains: keeps dx'/dx >= 0.05 despite rounding
@@ -83,12 +83,16 @@ class ScalarNet(nn.Module):
 
     def forward(self, z: Tensor) -> Tensor:
         w1, w2 = self.weights()
-        if self.linear:
-            return z * w1[0] + (0.0 if self.zero_at_zero else self.b2)
-        y = (torch.tanh(z.unsqueeze(-1) * w1 + self.b1) * w2).sum(-1)
         if self.zero_at_zero:  # f_B(0) = 0: no load, no heat
-            return y - (torch.tanh(self.b1) * w2).sum()
-        return y + self.b2
+            zero = w1[0] * 0.0 if self.linear else (torch.tanh(self.b1) * w2).sum()
+            return self.map(z, w1, w2, self.b1, -zero)
+        return self.map(z, w1, w2, self.b1, self.b2)
+
+    def map(self, z: Tensor, w1: Tensor, w2: Tensor, b1: Tensor, b2: Tensor) -> Tensor:
+        """The map with prepared weights (the rollout prepares them once, not every step)."""
+        if self.linear:
+            return z * w1[0] + b2
+        return torch.tanh(torch.addcmul(b1, z.unsqueeze(-1), w1)) @ w2 + b2
 
 
 class PIModNN(nn.Module):
@@ -110,7 +114,7 @@ class PIModNN(nn.Module):
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
         # Feedback gains as shares of the f_A slope bound (logits: envelope, mass, rest).
-        self.gain_logits = nn.Parameter(torch.tensor([-1.0, -1.0, 0.0]))
+        self.gain_logits = nn.Parameter(torch.tensor([float(v) for v in __import__("os").environ.get("GL", "-1,-1,0").split(",")]))
         self.mass_logits = nn.Parameter(torch.tensor([-3.0, -5.0, 0.0]))
 
     def gains(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -129,30 +133,38 @@ class PIModNN(nn.Module):
         u = win[:, :n_steps, U]
         if u_horizon is not None:
             u = torch.cat([u[:, : e_len - 1], u_horizon], dim=1)
-        x_meas, t_out, w = win[:, :, X], win[:, :n_steps, T_OUT], win[:, :n_steps, W_SLICE][..., self.w_cols]
+        x_meas, t_out, w = (
+            win[:, :, X],
+            win[:, :n_steps, T_OUT],
+            win[:, :n_steps, W_SLICE][..., self.w_cols],
+        )
         k, c, b, d = self.gains()
-        fb = self.f_b(u)  # (N, steps): f_B depends on u alone, so all steps at once
+        # Everything that does not depend on the state is computed for all steps at once:
+        # f_B(u) (u alone), the GRU over w (constrained: x is not an input) and the outdoor terms.
+        drive = self.f_b(u) + k * t_out
         g, h = None, win.new_zeros(win.shape[0], self.cfg.fe_hidden)
         if self.gru is not None:
-            g = self.head(self.gru(w)[0]).squeeze(-1)
-        mix = None
+            drive = drive + self.head(self.gru(w)[0]).squeeze(-1)
+        mass_drive = (d * t_out).unbind(1)
+        drive_t, w_t, x_t = drive.unbind(1), w.unbind(1), x_meas.unbind(1)
+        w1, w2 = self.f_a.weights()
+        b1, b2 = self.f_a.b1, self.f_a.b2
+        keep = None
         if teacher_ratio < 1.0:  # encoder input mixes measured and predicted temperature
-            mix = (torch.rand_like(x_meas[:, :e_len]) < teacher_ratio).to(win.dtype)
-        x, m = x_meas[:, 0], x_meas[:, 0]
+            keep = (torch.rand_like(x_meas[:, :e_len]) < teacher_ratio).unbind(1)
+        x, m = x_t[0], x_t[0]
         preds = []
         for t in range(n_steps):
             if t == e_len - 1:
-                x = x_meas[:, t]  # the initial condition of the horizon is measured
+                x = x_t[t]  # the initial condition of the horizon is measured
             elif t < e_len - 1:
-                x = x_meas[:, t] if mix is None else mix[:, t] * x_meas[:, t] + (1 - mix[:, t]) * x
-            if g is not None:
-                g_t = g[:, t]
-            else:
-                assert self.gru_cell is not None
-                h = self.gru_cell(torch.cat([x.unsqueeze(-1), w[:, t]], -1), h)
-                g_t = self.head(h).squeeze(-1)
-            q = fb[:, t] + g_t + k * (t_out[:, t] - x) + c * (m - x)
-            x, m = x + self.f_a(q), m + b * (x - m) + d * (t_out[:, t] - m)
+                x = x_t[t] if keep is None else torch.where(keep[t], x_t[t], x)
+            q = drive_t[t] - (k + c) * x + c * m
+            if g is None and self.gru_cell is not None:  # unconstrained: x enters the GRU
+                h = self.gru_cell(torch.cat([x.unsqueeze(-1), w_t[t]], -1), h)
+                q = q + self.head(h).squeeze(-1)
+            dx = self.f_a.map(q, w1, w2, b1, b2)
+            x, m = x + dx, (1 - b - d) * m + b * x + mass_drive[t]
             if t >= e_len - 1:
                 preds.append(x)
         return torch.stack(preds, dim=1)

@@ -17,11 +17,21 @@ def timeline_png(clean: pd.DataFrame, spans: Spans) -> bytes:
     a.plot(t, clean["zone_temp_c"], lw=0.5, color="k", label="zone temperature")
     lo, hi = a.get_ylim()
     for s in (spans.train, spans.val, spans.test):
-        a.axvspan(s.start_ts, s.stop_ts, color=SPAN_COLORS[s.name], alpha=0.2, label=f"{s.name} ({s.n_rows / 96:.1f} d)")
+        a.axvspan(
+            s.start_ts,
+            s.stop_ts,
+            color=SPAN_COLORS[s.name],
+            alpha=0.2,
+            label=f"{s.name} ({s.n_rows / 96:.1f} d)",
+        )
     gaps = clean["gap_flag"].to_numpy() == 2
     if gaps.any():
-        a.fill_between(t, lo, hi, where=gaps, color="tab:red", alpha=0.3, step="mid", label="long gap")
-    changes = clean.index[clean["regime"].ne(clean["regime"].shift()) & (clean.index > clean.index[0])]
+        a.fill_between(
+            t, lo, hi, where=gaps, color="tab:red", alpha=0.3, step="mid", label="long gap"
+        )
+    changes = clean.index[
+        clean["regime"].ne(clean["regime"].shift()) & (clean.index > clean.index[0])
+    ]
     for i in changes:
         a.axvline(t[i], color="tab:red", ls="--", lw=1.2)
         a.annotate(f" {clean['regime'][i]}", (t[i], hi), va="top", fontsize=8, color="tab:red")

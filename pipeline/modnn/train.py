@@ -14,7 +14,7 @@ from torch import Tensor, nn
 
 from pipeline.modnn.config import ModelConfig
 from pipeline.modnn.model import build_model
-from pipeline.modnn.windows import X, Scaler, Spans, prepare
+from pipeline.modnn.windows import Scaler, Spans, X, prepare
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,8 @@ class FitResult:
 
 # progress(stats, eta_seconds): eta is the time left if validation stops improving now.
 Progress = Callable[[EpochStats, float], None]
+# epoch_hook(epoch, bundle): sees the current (not the best) weights after each epoch.
+EpochHook = Callable[[int, "ModelBundle"], None]
 
 
 def physics_loss(pred: Tensor, meas: Tensor, last: Tensor, alpha: float) -> Tensor:
@@ -103,22 +105,30 @@ def fit(
     spans: Spans,
     config: ModelConfig | None = None,
     progress: Progress | None = None,
+    epoch_hook: EpochHook | None = None,
 ) -> FitResult:
-    """Train `config.variant` on spans.train, early-stop on spans.val, return the best state."""
+    """Train `config.variant` on spans.train, early-stop on spans.val, return the best state.
+
+    `progress` gets each epoch's stats and an ETA; `epoch_hook` the current model (e.g. for
+    per-epoch TRV curves; its time is not counted in train_seconds).
+    """
     cfg = config or ModelConfig()
     prev_threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
-        return _fit(clean_df, spans, cfg, progress)
+        return _fit(clean_df, spans, cfg, progress, epoch_hook)
     finally:
         torch.set_num_threads(prev_threads)
 
 
 def _fit(
-    clean_df: pd.DataFrame, spans: Spans, cfg: ModelConfig, progress: Progress | None
+    clean_df: pd.DataFrame,
+    spans: Spans,
+    cfg: ModelConfig,
+    progress: Progress | None,
+    hook: EpochHook | None,
 ) -> FitResult:
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)  # initialisation and the encoder's mixing mask
     gen = torch.Generator().manual_seed(cfg.seed)
     scaler = Scaler.fit(clean_df.iloc[spans.train.start : spans.train.stop])
     data = prepare(clean_df, spans, scaler, cfg.encoder_len, cfg.decoder_len)
@@ -129,7 +139,7 @@ def _fit(
             f"{'training' if len(train_w) == 0 else 'validation'} span"
         )
     model = build_model(cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.Adam(_param_groups(model, cfg), lr=cfg.lr)
     alpha = cfg.alpha if cfg.physics_loss else 0.0
     e_len = cfg.encoder_len
     y_val, last_val = _targets(val_w, e_len)
@@ -137,7 +147,7 @@ def _fit(
         ModelBundle(model, cfg, scaler), n_train_windows=len(train_w), n_val_windows=len(val_w)
     )
     best_loss, best_state, bad = float("inf"), _state(model), 0
-    t_start = time.perf_counter()
+    t_start, hook_seconds = time.perf_counter(), 0.0
     for epoch in range(1, cfg.epochs + 1):
         t0 = time.perf_counter()
         model.train()
@@ -166,7 +176,11 @@ def _fit(
             epoch, total / len(train_w), val_loss, val_mae, time.perf_counter() - t0, improved
         )
         result.history.append(stats)
-        elapsed = time.perf_counter() - t_start
+        if hook is not None:
+            t_hook = time.perf_counter()
+            hook(epoch, result.bundle)
+            hook_seconds += time.perf_counter() - t_hook
+        elapsed = time.perf_counter() - t_start - hook_seconds
         if progress is not None:
             per_epoch = elapsed / epoch
             progress(stats, per_epoch * min(cfg.epochs - epoch, cfg.patience - bad))
@@ -175,10 +189,24 @@ def _fit(
             break
         if cfg.max_train_seconds is not None and elapsed > cfg.max_train_seconds:
             break
-    result.train_seconds = time.perf_counter() - t_start
+    result.train_seconds = time.perf_counter() - t_start - hook_seconds
     model.load_state_dict(best_state)
     model.eval()
     return result
+
+
+def _param_groups(model: nn.Module, cfg: ModelConfig) -> list[dict[str, Any]]:
+    """Weight decay on the black-box parts only, unless cfg.decay_physics."""
+    physical = ("f_a.", "f_b.", "gain_logits", "mass_logits")
+    decay: list[nn.Parameter] = []
+    keep: list[nn.Parameter] = []
+    for name, p in model.named_parameters():
+        is_phys = cfg.structure and name.startswith(physical)
+        (keep if is_phys and not cfg.decay_physics else decay).append(p)
+    return [
+        {"params": decay, "weight_decay": cfg.weight_decay},
+        {"params": keep, "weight_decay": 0.0},
+    ]
 
 
 def _state(model: nn.Module) -> dict[str, Tensor]:

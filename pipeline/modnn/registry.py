@@ -1,0 +1,63 @@
+"""Log a fitted model to MLflow and register it: parameters, per-epoch losses, final numbers,
+the bundle (state_dict + JSON, loadable without pickle) and an MLflow pytorch model with an
+input signature (physical units in, °C out)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from pipeline.modnn.io import ZoneModel
+from pipeline.modnn.train import FitResult
+
+
+def log_and_register(
+    mlflow: Any,
+    result: FitResult,
+    bundle_dir: Path,
+    model_name: str,
+    run_name: str,
+    extra_params: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Log `result` in a new run of the active experiment and register a version of `model_name`."""
+    from mlflow.models import infer_signature
+
+    cfg = result.bundle.config
+    zone = ZoneModel(result.bundle).eval()
+    example = zone.example_input(2)
+    with torch.no_grad():
+        out = zone(example)
+    signature = infer_signature(example.numpy(), out.numpy())
+    with mlflow.start_run(run_name=run_name) as run:
+        params = {**cfg.to_dict(), **(extra_params or {})}
+        mlflow.log_params({k: str(v)[:6000] for k, v in params.items()})
+        for e in result.history:
+            mlflow.log_metrics(
+                {"train_loss": e.train_loss, "val_loss": e.val_loss, "val_mae_c": e.val_mae_c,
+                 "epoch_seconds": e.seconds},
+                step=e.epoch,
+            )  # fmt: skip
+        s = result.summary()
+        mlflow.log_metrics({k: float(s[k]) for k in ("epochs", "best_epoch", "train_seconds",
+                                                     "seconds_per_epoch", "train_windows_per_second")})  # fmt: skip
+        best = (
+            next(e for e in result.history if e.epoch == result.best_epoch)
+            if result.best_epoch
+            else None
+        )
+        if best is not None:
+            mlflow.log_metrics({"best_val_loss": best.val_loss, "best_val_mae_c": best.val_mae_c})
+        mlflow.log_artifacts(str(bundle_dir), artifact_path="bundle")
+        mlflow.set_tags({"variant": cfg.variant, "constrained": str(cfg.constrained)})
+        info = mlflow.pytorch.log_model(
+            zone, name="model", signature=signature, input_example=example.numpy(),
+            registered_model_name=model_name,
+        )  # fmt: skip
+    version = str(info.registered_model_version)
+    client = mlflow.MlflowClient()
+    client.set_model_version_tag(model_name, version, "variant", cfg.variant)
+    client.set_model_version_tag(model_name, version, "constrained", str(cfg.constrained))
+    return {"run_id": run.info.run_id, "model_name": model_name, "version": version,
+            "model_uri": info.model_uri}  # fmt: skip
