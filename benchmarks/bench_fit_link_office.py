@@ -11,7 +11,9 @@ CPU, one thread) and the ratio is printed. Create that environment once with:
 
     python3.11 -m venv benchmarks/.venv-modnn
     echo '*' > benchmarks/.venv-modnn/.gitignore
-    benchmarks/.venv-modnn/bin/pip install modnn==3.2.0 torch==2.13.0
+    benchmarks/.venv-modnn/bin/pip install modnn==3.2.0 torch==2.13.0 "matplotlib<3.9"
+
+(modnn 3.2.0 calls Axes.plot_date during training, which matplotlib 3.9 removed.)
 
 Run it niced on a shared machine: the reference takes several minutes.
 """
@@ -32,17 +34,19 @@ sys.path.insert(0, str(ROOT))
 
 TRAIN_DAYS, VAL_DAYS, TEST_DAYS = 30, 7, 15
 
-# Runs inside the reference venv; argv: csv, out_dir, seed, threads. Prints one JSON line.
+# Runs inside the reference venv; argv: csv, out_dir, seed, threads, train days, test days.
+# Prints one JSON line.
 _REFERENCE = r"""
 import json, random, sys, time
 import numpy as np, torch
-csv, out, seed, threads = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+csv, out = sys.argv[1], sys.argv[2]
+seed, threads, train_days, test_days = (int(v) for v in sys.argv[3:7])
 torch.set_num_threads(threads)
 random.seed(seed); np.random.seed(seed); torch.manual_seed(seed)
 import matplotlib; matplotlib.use("Agg")
 from modnn import Mod, get_config
 args = get_config({"datapath": csv, "device": "cpu", "output_dir": out, "startday": 0,
-                   "trainday": %(train)d, "testday": %(test)d, "plott": "none"})
+                   "trainday": train_days, "testday": test_days, "plott": "none"})
 mod = Mod(args=args)
 mod.data_ready()
 n_windows = sum(len(dl.dataset) for dl in mod.dataset.TrainLoader)
@@ -51,7 +55,7 @@ mod.train()
 secs = time.perf_counter() - t0
 epochs = len(mod.train_log["train_total_losses"])
 print("RESULT " + json.dumps({"train_seconds": secs, "epochs": epochs, "n_train_windows": n_windows}))
-""" % {"train": TRAIN_DAYS, "test": TEST_DAYS}
+"""
 
 
 def reference_venv() -> Path:
@@ -95,7 +99,8 @@ def bench_reference(seed: int, threads: int) -> dict | None:
         env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MPLBACKEND": "Agg"}
         t0 = time.perf_counter()
         proc = subprocess.run(
-            [str(py), "-c", _REFERENCE, str(csv), str(Path(tmp) / "out"), str(seed), str(threads)],
+            [str(py), "-c", _REFERENCE, str(csv), str(Path(tmp) / "out")]
+            + [str(v) for v in (seed, threads, TRAIN_DAYS, TEST_DAYS)],
             capture_output=True,
             text=True,
             env=env,

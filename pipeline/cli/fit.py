@@ -39,7 +39,7 @@ def add_parser(subparsers: Any) -> None:
         "--save", type=Path, metavar="DIR", help="save the fitted model (state_dict + JSON)"
     )
     p.add_argument("--quiet", action="store_true", help="no per-epoch progress lines")
-    p.set_defaults(handler=run_fit)
+    p.set_defaults(func=run_fit)
 
 
 def _error(msg: str) -> int:
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="thermopilot")
     add_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
-    return int(args.handler(args))
+    return int(args.func(args))
 
 
 if __name__ == "__main__":

@@ -17,7 +17,8 @@ State s = (x, m): zone air temperature x and, optionally, a thermal-mass tempera
 
 with
     f_A(q) = sum_j a_j tanh(w_j q + b_j) + a_0,  a_j = softplus(.) >= 0, w_j = softplus(.) >= 0
-    f_B(u) = sum_j p_j (tanh(v_j u + c_j) - tanh(c_j)),  p_j, v_j >= 0   (so f_B(0) = 0)
+    f_B(u) = sum_j p_j (tanh(v_j u + c_j) - tanh(c_j)),  p_j, v_j >= 0   (so f_B(0) = 0;
+             with fb_hidden = 0 simply f_B(u) = p u, p >= 0)
     S      = sum_j a_j w_j                 (an upper bound of f_A', since 0 <= tanh' <= 1)
     (rho_k, rho_c, _) = 0.95 softmax(.),   k = rho_k / S,  c = rho_c / S
     (b, d, _)         = 0.95 softmax(.)
@@ -27,12 +28,13 @@ Then every partial derivative of one step is non-negative:
     dx'/dx = 1 - f_A'(q) (k + c) >= 1 - S (k + c) = 1 - (rho_k + rho_c) >= 0.05
     dx'/dm = f_A'(q) c >= 0,   dm'/dx = b >= 0,   dm'/dm = 1 - b - d >= 0.05
 and the GRU state h does not depend on x or u at all. So each step is an order-preserving map
-of (x, m, u) (non-decreasing in each argument; this holds for finite increments as well, since
-it holds along every segment), and a composition of order-preserving maps is order-preserving:
-raising u at any step s can only raise (x, m) at every later step. Hence T[t] is non-decreasing
-in u[s] for all s <= t, for any weights, with no clamping. The encoder runs the same step, so
-this also holds through the initial condition. The load is scaled by a positive factor only, so
-0 W is 0 and the sign of heating/cooling is kept.
+of (x, m, u): non-decreasing in each argument, for finite increments too (integrate the
+non-negative partials along the segment). A composition of order-preserving maps is
+order-preserving, and the horizon starts from the measured temperature (a constant), so
+raising u at any step s can only raise (x, m) at every later step: T[t] is non-decreasing in
+u[s] for all s <= t, for any weights, with no clamping. The encoder runs the same step, so a
+higher load in the history can only warm the thermal mass, and with it the forecast. The load is
+scaled by a positive factor only, so 0 W is 0 and the sign of heating/cooling is kept.
 
 The unconstrained variants (`modnn_c`, `modnn_lc`) use the same structure with plain weights,
 and feed x into the GRU as the paper's f_E(x, w) does: nothing then controls the sign.
@@ -114,7 +116,7 @@ class PIModNN(nn.Module):
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
         # Feedback gains as shares of the f_A slope bound (logits: envelope, mass, rest).
-        self.gain_logits = nn.Parameter(torch.tensor([float(v) for v in __import__("os").environ.get("GL", "-1,-1,0").split(",")]))
+        self.gain_logits = nn.Parameter(torch.tensor([-1.0, -1.0, 0.0]))
         self.mass_logits = nn.Parameter(torch.tensor([-3.0, -5.0, 0.0]))
 
     def gains(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -142,7 +144,7 @@ class PIModNN(nn.Module):
         # Everything that does not depend on the state is computed for all steps at once:
         # f_B(u) (u alone), the GRU over w (constrained: x is not an input) and the outdoor terms.
         drive = self.f_b(u) + k * t_out
-        g, h = None, win.new_zeros(win.shape[0], self.cfg.fe_hidden)
+        h = win.new_zeros(win.shape[0], self.cfg.fe_hidden)
         if self.gru is not None:
             drive = drive + self.head(self.gru(w)[0]).squeeze(-1)
         mass_drive = (d * t_out).unbind(1)
@@ -160,7 +162,7 @@ class PIModNN(nn.Module):
             elif t < e_len - 1:
                 x = x_t[t] if keep is None else torch.where(keep[t], x_t[t], x)
             q = drive_t[t] - (k + c) * x + c * m
-            if g is None and self.gru_cell is not None:  # unconstrained: x enters the GRU
+            if self.gru_cell is not None:  # unconstrained: x enters the GRU
                 h = self.gru_cell(torch.cat([x.unsqueeze(-1), w_t[t]], -1), h)
                 q = q + self.head(h).squeeze(-1)
             dx = self.f_a.map(q, w1, w2, b1, b2)

@@ -1,6 +1,6 @@
 """Log a fitted model to MLflow and register it: parameters, per-epoch losses, final numbers,
-the bundle (state_dict + JSON, loadable without pickle) and an MLflow pytorch model with an
-input signature (physical units in, °C out)."""
+and the model as a pyfunc "model from code" (mlflow_model.py) over the bundle artifact
+(state_dict + JSON), with an input signature: physical units in, °C out. No pickle."""
 
 from __future__ import annotations
 
@@ -51,10 +51,13 @@ def log_and_register(
             mlflow.log_metrics({"best_val_loss": best.val_loss, "best_val_mae_c": best.val_mae_c})
         mlflow.log_artifacts(str(bundle_dir), artifact_path="bundle")
         mlflow.set_tags({"variant": cfg.variant, "constrained": str(cfg.constrained)})
-        info = mlflow.pytorch.log_model(
-            zone, name="model", signature=signature, input_example=example.numpy(),
+        info = mlflow.pyfunc.log_model(
+            name="model",
+            python_model=str(Path(__file__).with_name("mlflow_model.py")),
+            artifacts={"bundle": str(bundle_dir)},
+            signature=signature,
             registered_model_name=model_name,
-        )  # fmt: skip
+        )
     version = str(info.registered_model_version)
     client = mlflow.MlflowClient()
     client.set_model_version_tag(model_name, version, "variant", cfg.variant)
