@@ -21,9 +21,9 @@ class ZoneModelPyfunc(PythonModel):
 
         self.zone = ZoneModel(load_bundle(context.artifacts["bundle"])).eval()
 
-    def predict(
-        self, context: Any, model_input: Any, params: dict[str, Any] | None = None
-    ) -> np.ndarray:
+    # No type hints on predict: MLflow would read them as a schema; the signature logged
+    # with the model is the schema.
+    def predict(self, context, model_input, params=None):  # type: ignore[no-untyped-def]
         import torch
 
         x = torch.as_tensor(np.asarray(model_input, dtype=np.float32))

@@ -56,6 +56,7 @@ def log_and_register(
             python_model=str(Path(__file__).with_name("mlflow_model.py")),
             artifacts={"bundle": str(bundle_dir)},
             signature=signature,
+            input_example=example.numpy(),
             registered_model_name=model_name,
         )
     version = str(info.registered_model_version)
