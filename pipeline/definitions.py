@@ -2,7 +2,7 @@
 
 import dagster as dg
 
-from pipeline.defs import ingest, jobs, model, sql_assets, virtual_site
+from pipeline.defs import ingest, jobs, model, sql_assets, study, virtual_site
 from pipeline.defs.resources import resources
 from pipeline.defs.site_resource import SiteResource
 
@@ -18,6 +18,7 @@ def defs() -> dg.Definitions:
             model.regime_windows,
             model.pimodnn_model,
             model.consistency_report,
+            study.prior_value_study,
         ],
         asset_checks=[
             ingest.clean_15min_regular,

@@ -26,6 +26,17 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
             "virtual_site_trends": {"config": {"days": 12, "start": "2025-06-24"}},
             "regime_windows": {"config": {"train_days": 3, "val_days": 1, "test_days": 1}},
             "pimodnn_model": {"config": {"epochs": 3}},
+            "prior_value_study": {
+                "config": {
+                    "train_days": [1, 2],
+                    "val_days": 1,
+                    "test_days": 1,
+                    "seeds": 1,
+                    "variants": ["lstm", "modnn_c", "pimodnn"],
+                    "epochs": 2,
+                    "workers": 1,
+                }
+            },
         }
     }
     result = job.execute_in_process(
@@ -36,7 +47,11 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
         for m in result.get_asset_materialization_events()
     }
     assert {"virtual_site_trends", "raw_trends", "clean_15min", "regime_windows", "pimodnn_model",
-            "consistency_report"} <= set(mats)  # fmt: skip
+            "consistency_report", "prior_value_study"} <= set(mats)  # fmt: skip
+    study = mats["prior_value_study"]
+    assert study["runs"].value == 6 and study["constrained_runs_max_trv_ch"].value == 0.0
+    assert "RI on" not in study["rule_importance"].value  # a table, the plots are in the report
+    assert "data:image/png;base64," in study["report"].value
     # the regime change of sites/virtual_office.toml (2025-07-01) is inside the span:
     # the windows come from the current regime only
     assert mats["regime_windows"]["regime"].value == "heat_lamps"

@@ -59,7 +59,7 @@ params = st.tuples(
 )
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params, st.integers(0, D - 1), st.floats(1e-3, 20.0))
 def test_raising_any_load_never_lowers_any_temperature(p, step, delta) -> None:
     variant, seed, scale, amp, mass, fb_hidden, gru_outdoor = p
@@ -81,7 +81,7 @@ def test_raising_any_load_never_lowers_any_temperature(p, step, delta) -> None:
     assert torch.equal(up[:, :step], base[:, :step])
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.sampled_from(["pimodnn", "modnn_l"]), st.integers(0, 2**31 - 1), st.floats(0.01, 6.0))
 def test_jacobian_is_non_negative_for_any_parameters(variant, seed, scale) -> None:
     model = _randomised(variant, seed, scale, True, 3)

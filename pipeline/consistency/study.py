@@ -43,6 +43,7 @@ class StudyGrid:
     epochs: int | None = None  # cap on epochs (None: the model's default with early stopping)
     workers: int = 2
     curves: bool = True  # record TRV per epoch (the paper's Figure 14) for pimodnn and lstm
+    max_train_windows: int | None = None  # per-epoch subsample for long training spans
 
     def __post_init__(self) -> None:
         if not self.train_days or min(self.train_days) <= 0:
@@ -56,7 +57,7 @@ class StudyGrid:
     def cells(self) -> list[Cell]:
         return [
             Cell(v, d, s, self.val_days, self.test_days, max(self.train_days), self.epochs,
-                 self.curves and v in ("pimodnn", "lstm"))
+                 self.curves and v in ("pimodnn", "lstm"), self.max_train_windows)
             for d in sorted(self.train_days)
             for s in range(self.seeds)
             for v in self.variants
@@ -73,9 +74,13 @@ class Cell:
     max_train_days: int  # anchors the fixed validation and test spans
     epochs: int | None
     curves: bool
+    max_train_windows: int | None = None
 
     def key(self, data_hash: str) -> str:
-        blob = json.dumps([asdict(self), data_hash, STUDY_CODE_VERSION], sort_keys=True)
+        d = asdict(self)
+        if d["max_train_windows"] is None:  # added later: unset, it keeps older cells' keys
+            del d["max_train_windows"]
+        blob = json.dumps([d, data_hash, STUDY_CODE_VERSION], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -145,6 +150,8 @@ def run_cell(clean_path: str, cell: Cell, levels_kw: Sequence[float]) -> dict[st
     cfg = ModelConfig(variant=cell.variant, seed=cell.seed)  # type: ignore[arg-type]
     if cell.epochs is not None:
         cfg = cfg.replace(epochs=cell.epochs)
+    if cell.max_train_windows is not None:
+        cfg = cfg.replace(max_train_windows=cell.max_train_windows)
     curve: list[dict[str, float]] = []
     epoch_hook = _trv_curve_hook(clean, spans, levels_kw, curve) if cell.curves else None
     result = fit(clean, spans, cfg, epoch_hook=epoch_hook)
@@ -224,7 +231,7 @@ def run_study(
                     f"study: {cell.variant:<8} {cell.train_days:>3} d seed {cell.seed}: "
                     f"MAE {run['mae_c']:.3f} °C, TRV {run['trv_ch']:.4g} °C·h, "
                     f"wrong sign {run['wrong_sign_fraction']:.3%} "
-                    f"({len(done_t)}/{len(todo)}, ~{left * rate / workers:.0f} s left)"
+                    f"({len(done_t)}/{len(todo)}, ~{left * rate:.0f} s left)"
                 )
     ordered = [runs[c] for c in cells]
     return StudyResult(

@@ -30,7 +30,7 @@ def runs_frame(runs: list[dict[str, Any]]) -> pd.DataFrame:
 def _by_size(df: pd.DataFrame, metric: str, ax: Any, title: str, log: bool) -> None:
     for v, g in df.groupby("variant", sort=False):
         med = g.groupby("train_days")[metric].median()
-        q = g.groupby("train_days")[metric].quantile([0.25, 0.75]).unstack()
+        q = g.groupby("train_days")[metric].quantile(np.array([0.25, 0.75])).unstack()
         ax.plot(med.index, med.to_numpy(), "-o", color=COLORS.get(str(v)), label=str(v), ms=4)
         ax.fill_between(q.index, q[0.25], q[0.75], color=COLORS.get(str(v)), alpha=0.15)
         ax.scatter(g["train_days"], g[metric], color=COLORS.get(str(v)), s=8, alpha=0.5)
@@ -120,7 +120,13 @@ def findings(df: pd.DataFrame, ri: list[dict[str, Any]]) -> list[dict[str, str]]
     acc = [(d, p, m, rule) for rule in RULES for d, p, m in _median_ri(ri, "mae_c", rule)]
     hurt = [f"{rule} ({p}, {d} d: RI {m:+.2f})" for d, p, m, rule in acc if m < 0]
     helped = [a for a in acc if a[2] > 0]
-    verdict = "agrees" if hurt else "does not agree"
+    verdict = (
+        "is silent (no pair of variants differing by one rule)"
+        if not acc
+        else "agrees"
+        if hurt
+        else "does not agree"
+    )
     out.append({
         "claim": "Priors do not always help accuracy.",
         "verdict": verdict,
@@ -133,7 +139,8 @@ def findings(df: pd.DataFrame, ri: list[dict[str, Any]]) -> list[dict[str, str]]
     worse = [f"{d} d (RI {m:+.2f})" for d, _, m in unconstrained if m < 0]
     out.append({
         "claim": "The physics-informed (fluctuation) loss can hurt consistency.",
-        "verdict": "agrees" if worse else "does not agree",
+        "verdict": ("is silent (modnn_lc and modnn_c were not both run)" if not unconstrained
+                    else "agrees" if worse else "does not agree"),
         "evidence": ("adding the loss to the unconstrained ModNN (modnn_lc→modnn_c) raised the median "
                      "TRV at: " + (", ".join(worse) if worse else "no training size")
                      + "; median RI by size: "

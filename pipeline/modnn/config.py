@@ -25,7 +25,9 @@ VARIANTS: tuple[str, ...] = ("pimodnn", "modnn_c", "modnn_l", "modnn_lc", "lstm"
 @dataclass(frozen=True)
 class ModelConfig:
     variant: Variant = "pimodnn"
-    # Table A1 module sizes (input, hidden, output): f_A 1-16-1, f_B 1-3-1, f_E 6-16-1.
+    # Table A1 module sizes (input, hidden, output): f_A 1-16-1, f_B 1-3-1, f_E 6-16-1. In the
+    # constrained variants the GRU gets the 5 disturbances only (x acts through a bounded
+    # conductance instead); Table A1's look-back "window length 8" is for a feed-forward f_E.
     fa_hidden: int = 16
     fb_hidden: int = 3
     fe_hidden: int = 16
@@ -52,6 +54,9 @@ class ModelConfig:
     seed: int = 0
     threads: int = 1  # one thread beats two for a model this small
     max_train_seconds: float | None = None  # optional wall-clock cap on training
+    # Long histories (months): a fresh random subset of this many training windows per epoch.
+    # Neighbouring windows overlap in 191 of 192 steps, so a subset loses little per epoch.
+    max_train_windows: int | None = None
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:

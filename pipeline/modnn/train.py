@@ -50,6 +50,11 @@ class FitResult:
     def epochs(self) -> int:
         return len(self.history)
 
+    @property
+    def windows_per_epoch(self) -> int:
+        cap = self.bundle.config.max_train_windows
+        return self.n_train_windows if cap is None else min(cap, self.n_train_windows)
+
     def summary(self) -> dict[str, Any]:
         n = max(self.epochs, 1)
         return {
@@ -59,7 +64,7 @@ class FitResult:
             "train_seconds": round(self.train_seconds, 3),
             "seconds_per_epoch": round(self.train_seconds / n, 4),
             "train_windows_per_second": round(
-                self.n_train_windows * n / max(self.train_seconds, 1e-9), 1
+                self.windows_per_epoch * n / max(self.train_seconds, 1e-9), 1
             ),
             "n_train_windows": self.n_train_windows,
             "n_val_windows": self.n_val_windows,
@@ -152,6 +157,8 @@ def _fit(
         t0 = time.perf_counter()
         model.train()
         perm = torch.randperm(len(train_w), generator=gen)
+        if cfg.max_train_windows is not None:
+            perm = perm[: cfg.max_train_windows]
         total = 0.0
         for i in range(0, len(perm), cfg.batch_size):
             batch = train_w[perm[i : i + cfg.batch_size]]

@@ -114,6 +114,18 @@ class Cleaning(_Strict):
     min_coverage: float = 0.9  # asset check: share of non-gap steps per point
 
 
+class StudySettings(_Strict):
+    """Grid of the prior-value study; the default is small so the demo stays fast."""
+
+    train_days: tuple[int, ...] = (7, 14)
+    val_days: int = 7
+    test_days: int = 15
+    seeds: int = 1
+    variants: tuple[str, ...] = ("lstm", "modnn_lc", "modnn_l", "modnn_c", "pimodnn")
+    epochs: int | None = 40  # cap per run; None: early stopping only
+    workers: int = 2
+
+
 class SiteConfig(_Strict):
     site: SiteInfo
     trends: TrendsFormat = TrendsFormat()
@@ -123,6 +135,7 @@ class SiteConfig(_Strict):
     actuators: Actuators = Actuators()
     model: ModelSettings = ModelSettings()
     cleaning: Cleaning = Cleaning()
+    study: StudySettings = StudySettings()
     source_path: str | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")
