@@ -75,3 +75,25 @@ def test_ri_table_pairs_runs_by_seed_and_size() -> None:
     assert mae["median"] == pytest.approx(0.5, abs=1e-5)
     trv = rows[("trv_ch", 7)]
     assert sorted(trv["values"]) == pytest.approx([0.0, 5.0], abs=1e-4)
+
+
+def test_guideline_recommends_the_prior_with_the_largest_ri() -> None:
+    from pipeline.consistency.guideline import guideline
+
+    ri = [
+        {"metric": "trv_ch", "rule": "constraint", "median": 5.0},
+        {"metric": "trv_ch", "rule": "loss", "median": -0.3},
+        {"metric": "mae_c", "rule": "loss", "median": 0.1},
+    ]
+    bad = {"mae_c": 0.3, "trv_ch": 2.0, "wrong_sign_fraction": 0.01}
+    steps = {s["step"][:1]: s for s in guideline(bad, 0.5, ri)}
+    assert steps["1"]["status"] == "pass" and steps["2"]["status"] == "fail"
+    assert steps["3"]["status"] == "fail" and "constraint" in steps["3"]["why"]
+    assert guideline(bad, 0.5, None)[2]["status"] == "pending"
+    good = {"mae_c": 0.3, "trv_ch": 0.0, "wrong_sign_fraction": 0.0}
+    assert [s["status"] for s in guideline(good, 0.5, ri)] == [
+        "pass",
+        "pass",
+        "not needed",
+        "pending",
+    ]

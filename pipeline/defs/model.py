@@ -182,6 +182,7 @@ def consistency_report(
     context: dg.AssetExecutionContext, site: SiteResource, mlflow: MlflowResource
 ) -> dg.MaterializeResult:
     from pipeline.consistency.evaluate import evaluate_full
+    from pipeline.consistency.guideline import guideline, guideline_markdown
     from pipeline.consistency.report import build_report
     from pipeline.modnn.io import load_bundle
 
@@ -196,7 +197,11 @@ def consistency_report(
     data, md_path, pngs = build_report(ev, out_dir, mae_threshold_c=cfg.model.mae_threshold_c)
     data |= {"constrained": bundle.config.constrained, "mae_threshold_c": cfg.model.mae_threshold_c,
              "model_version": registered["version"], "mlflow_run_id": registered["run_id"]}  # fmt: skip
+    study_json = paths.state_dir() / "study" / cfg.site.name / "report" / "study.json"
+    study_ri = json.loads(study_json.read_text())["ri"] if study_json.exists() else None
+    data["guideline"] = guideline(data, cfg.model.mae_threshold_c, study_ri)
     (out_dir / "report.json").write_text(json.dumps(data, indent=2, default=str))
+    md_path.write_text(md_path.read_text() + "\n" + guideline_markdown(data["guideline"]))
     client = mlflow.client()
     with client.start_run(run_id=registered["run_id"]):
         client.log_metrics({k: float(v) for k, v in data.items()
