@@ -63,7 +63,7 @@ def reference_venv() -> Path:
 
 
 def bench_ours(variant: str, seed: int, threads: int) -> dict:
-    from pipeline.modnn._devdata import load_link_office
+    from pipeline.datasets import load_link_office
     from pipeline.modnn.config import ModelConfig
     from pipeline.modnn.train import fit
     from pipeline.modnn.windows import split_spans
@@ -85,7 +85,7 @@ def bench_reference(seed: int, threads: int) -> dict | None:
     py = reference_venv() / "bin" / "python"
     if not py.is_file():
         return None
-    from pipeline.modnn._devdata import load_link_office
+    from pipeline.datasets import load_link_office
 
     df = load_link_office()
     local = df["ts_utc"].dt.tz_convert("America/New_York").dt.tz_localize(None)
@@ -136,7 +136,7 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--reference", action=argparse.BooleanOptionalAction, default=True)
     args = ap.parse_args()
-    from pipeline.modnn._devdata import link_office_csv
+    from pipeline.datasets import link_office_csv
 
     if not link_office_csv().is_file():
         print(f"skipped: real data not found at {link_office_csv()}")

@@ -36,7 +36,9 @@ def main() -> None:
     ap.add_argument("--max-train-windows", type=int, default=4096)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--epochs", type=int, default=None)
-    ap.add_argument("--report", type=Path, default=paths.PROJECT_ROOT / "docs" / "study_virtual_year")
+    ap.add_argument(
+        "--report", type=Path, default=paths.PROJECT_ROOT / "docs" / "study_virtual_year"
+    )
     args = ap.parse_args()
     sizes = tuple(int(d) for d in args.train_days.split(","))
 
@@ -53,7 +55,9 @@ def main() -> None:
     parquet = work / "clean_15min.parquet"
     if not parquet.exists():
         with tempfile.TemporaryDirectory() as tmp:
-            sim = simulate_site(days=365, regime_change=None, out_dir=tmp, start=dt.date(2025, 1, 1))
+            sim = simulate_site(
+                days=365, regime_change=None, out_dir=tmp, start=dt.date(2025, 1, 1)
+            )
             t1 = time.perf_counter()
             print(f"simulate 365 days + trend logs: {t1 - t0:.1f} s, {sim.rows} trend rows")
             with ingest.connect(work / "warehouse.duckdb") as con:
@@ -77,7 +81,9 @@ def main() -> None:
         print(f"  {r['variant']:<8} {r['train_days']:>3} d seed {r['seed']}: MAE {r['mae_c']:.3f} °C  "
               f"TRV {r['trv_ch']:.4g} °C·h  wrong sign {r['wrong_sign_fraction']:.3%}  "
               f"{r['epochs']} epochs {r['train_seconds']:.0f} s")  # fmt: skip
-    rep = write_report(result.as_dict(), args.report, "Value of prior knowledge — virtual office, a year (2025)")
+    rep = write_report(
+        result.as_dict(), args.report, "Value of prior knowledge — virtual office, a year (2025)"
+    )
     for f in rep["findings"]:
         print(f"- {f['claim']} -> {f['verdict']}: {f['evidence']}")
     print(f"report: {rep['markdown_path']}")

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.cli.fit import main
-from pipeline.modnn._devdata import link_office_csv
+from pipeline.datasets import link_office_csv
 from pipeline.paths import PROJECT_ROOT
 
 SITE = PROJECT_ROOT / "sites" / "link_office_2021.toml"

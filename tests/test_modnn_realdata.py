@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.modnn._devdata import link_office_csv, load_link_office
+from pipeline.datasets import link_office_csv, load_link_office
 
 pytestmark = [pytest.mark.realdata, pytest.mark.slow]
 
