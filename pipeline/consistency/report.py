@@ -33,7 +33,11 @@ def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
 
     # 1) measured vs predicted over the test span: 24 h-ahead and 1 h-ahead rolling predictions.
     fig, ax = plt.subplots(figsize=(11, 3.6))
-    ax.plot(ts, ev.meas_c[:, 0], color="green", lw=1.2, label="measured")
+    # measured: first horizon step of every window, then the whole horizon of the last one
+    tail = ts[-1] + pd.to_timedelta(np.arange(1, d) * 15, unit="min")
+    meas_t = np.concatenate([ts.to_numpy(), tail.to_numpy()])
+    meas_v = np.concatenate([ev.meas_c[:, 0], ev.meas_c[-1, 1:]])
+    ax.plot(meas_t, meas_v, color="green", lw=1.2, label="measured")
     for lead, style in ((4, ":"), (d, "--")):
         shifted = ts + pd.Timedelta(minutes=15 * (lead - 1))
         ax.plot(
