@@ -29,6 +29,8 @@ import pandas as pd
 from pipeline.consistency.rule_importance import ri_table
 
 STUDY_VARIANTS = ("lstm", "modnn_lc", "modnn_l", "modnn_c", "pimodnn")
+# the paper's two indices, plus the wrong-sign share of dT/du (TRV can be 0 while signs are wrong)
+RI_METRICS = ("mae_c", "trv_ch", "wrong_sign_fraction")
 # bump when a change of the model or metrics makes cached cells stale
 STUDY_CODE_VERSION = "1"
 
@@ -235,5 +237,5 @@ def run_study(
                 )
     ordered = [runs[c] for c in cells]
     return StudyResult(
-        grid, ordered, ri_table(ordered), digest, cached, time.perf_counter() - start
+        grid, ordered, ri_table(ordered, RI_METRICS), digest, cached, time.perf_counter() - start
     )

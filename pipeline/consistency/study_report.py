@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import NullFormatter
 
 from pipeline import plots
 from pipeline.consistency.rule_importance import RULES, VARIANT_RULES
@@ -37,6 +38,7 @@ def _by_size(df: pd.DataFrame, metric: str, ax: Any, title: str, log: bool) -> N
     if log:
         ax.set_yscale("symlog", linthresh=1e-3)
     ax.set_xscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(
         sorted(df["train_days"].unique()), [str(d) for d in sorted(df["train_days"].unique())]
     )
@@ -62,12 +64,12 @@ def trv_png(df: pd.DataFrame) -> bytes:
 def ri_png(ri: list[dict[str, Any]], metric: str, label: str) -> bytes:
     rows = [r for r in ri if r["metric"] == metric]
     sizes = sorted({r["train_days"] for r in rows})
-    fig, axes = plots.figure(3.4 * max(len(sizes), 1), 3.6)
+    fig, axes = plots.figure(3.6 * max(len(sizes), 1), 4.2)
     fig.clf()
     axes = fig.subplots(1, max(len(sizes), 1), squeeze=False, sharey=True)
     for ax, days in zip(axes[0], sizes, strict=False):
         sel = [r for r in rows if r["train_days"] == days]
-        labels = [f"{r['rule']}\n{r['base']}→{r['added']}" for r in sel]
+        labels = [f"+{r['rule']}\n({r['base']})" for r in sel]
         data = [r["values"] for r in sel]
         ax.boxplot(data, widths=0.5)
         for i, vals in enumerate(data, 1):
@@ -75,7 +77,7 @@ def ri_png(ri: list[dict[str, Any]], metric: str, label: str) -> bytes:
                 np.full(len(vals), i) + np.linspace(-0.08, 0.08, len(vals)), vals, s=10, alpha=0.7
             )
         ax.axhline(0, color="k", lw=0.8)
-        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=6.5)
+        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7, rotation=30, ha="right")
         ax.set_title(f"{days} training days", fontsize=9)
     axes[0, 0].set_ylabel(f"RI on {label} (> 0: the rule helps)")
     return plots.png_bytes(fig)
@@ -113,6 +115,19 @@ def _median_ri(ri: list[dict[str, Any]], metric: str, rule: str) -> list[tuple[i
             for r in ri if r["metric"] == metric and r["rule"] == rule]  # fmt: skip
 
 
+def _seed_pairs(ri: list[dict[str, Any]], rule: str, base: str) -> str:
+    """How many seed pairs the rule made worse / better, on TRV and on the wrong-sign share."""
+    parts = []
+    for metric, name in (("trv_ch", "TRV"), ("wrong_sign_fraction", "wrong-sign share")):
+        vals = [v for r in ri if r["metric"] == metric and r["rule"] == rule and r["base"] == base
+                for v in r["values"]]  # fmt: skip
+        if vals:
+            worse, better = sum(v < 0 for v in vals), sum(v > 0 for v in vals)
+            parts.append(f"{name}: worse in {worse}, better in {better}, equal in {len(vals) - worse - better} "
+                         f"of {len(vals)} seed pairs")  # fmt: skip
+    return "; ".join(parts)
+
+
 def findings(df: pd.DataFrame, ri: list[dict[str, Any]]) -> list[dict[str, str]]:
     """The paper's three claims, checked against these runs."""
     out = []
@@ -137,6 +152,8 @@ def findings(df: pd.DataFrame, ri: list[dict[str, Any]]) -> list[dict[str, str]]
     loss = _median_ri(ri, "trv_ch", "loss")
     unconstrained = [x for x in loss if x[1].startswith("modnn_lc")]
     worse = [f"{d} d (RI {m:+.2f})" for d, _, m in unconstrained if m < 0]
+    sign = [x for x in _median_ri(ri, "wrong_sign_fraction", "loss") if x[1].startswith("modnn_lc")]
+    worse += [f"{d} d on the wrong-sign share (RI {m:+.2f})" for d, _, m in sign if m < 0]
     out.append({
         "claim": "The physics-informed (fluctuation) loss can hurt consistency.",
         "verdict": ("is silent (modnn_lc and modnn_c were not both run)" if not unconstrained
@@ -144,7 +161,10 @@ def findings(df: pd.DataFrame, ri: list[dict[str, Any]]) -> list[dict[str, str]]
         "evidence": ("adding the loss to the unconstrained ModNN (modnn_lc→modnn_c) raised the median "
                      "TRV at: " + (", ".join(worse) if worse else "no training size")
                      + "; median RI by size: "
-                     + ", ".join(f"{d} d {m:+.2f}" for d, _, m in unconstrained)),
+                     + ", ".join(f"{d} d {m:+.2f}" for d, _, m in unconstrained)
+                     + "; on the wrong-sign share: "
+                     + ", ".join(f"{d} d {m:+.2f}" for d, _, m in sign)
+                     + "; " + _seed_pairs(ri, "loss", "modnn_lc")),
     })  # fmt: skip
     # 3. hard constraints fix consistency
     cons = df[df["variant"].isin(CONSTRAINED)]
@@ -170,6 +190,7 @@ def write_report(result: dict[str, Any], out_dir: Path, title: str) -> dict[str,
         "trv_vs_days.png": trv_png(df),
         "ri_accuracy.png": ri_png(result["ri"], "mae_c", "MAE"),
         "ri_consistency.png": ri_png(result["ri"], "trv_ch", "TRV"),
+        "ri_sign.png": ri_png(result["ri"], "wrong_sign_fraction", "wrong-sign share"),
     }
     curves = curves_png(result["runs"])
     if curves:
@@ -198,6 +219,7 @@ def write_report(result: dict[str, Any], out_dir: Path, title: str) -> dict[str,
         "trv_vs_days.png": "TRV vs training days (paper Fig. 6)",
         "ri_accuracy.png": "Rule importance on accuracy (paper Fig. 8)",
         "ri_consistency.png": "Rule importance on consistency (paper Fig. 9)",
+        "ri_sign.png": "Rule importance on the wrong-sign share of dT/du (beyond the paper)",
         "training_curves.png": "Accuracy loss and TRV per epoch, pimodnn vs lstm (paper Fig. 14)",
     }
     file_md, embed_md = list(lines), list(lines)
