@@ -28,7 +28,7 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
             "pimodnn_model": {"config": {"epochs": 3}},
             "prior_value_study": {
                 "config": {
-                    "train_days": [1, 2],
+                    "train_days": [2, 3],
                     "val_days": 1,
                     "test_days": 1,
                     "seeds": 1,
