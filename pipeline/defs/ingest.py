@@ -54,7 +54,10 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
     context.log.info(
         f"{len(new)} new file(s), {len(files) - len(new)} already ingested (same content)"
     )
-    assert summary.rows_in == summary.rows_kept + summary.rows_quarantined
+    if summary.rows_in != summary.rows_kept + summary.rows_quarantined:  # the no-loss invariant
+        raise dg.Failure(
+            f"rows in {summary.rows_in} != kept {summary.rows_kept} + quarantined {summary.rows_quarantined}"
+        )
     files_table = pd.DataFrame(
         [
             {"file": f.path.rsplit("/", 1)[-1], "new": not f.skipped, "rows_in": f.rows_in,
@@ -147,11 +150,9 @@ def clean_15min_ranges(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCh
     df = _clean_frame(duckdb, site)
     cfg = site.load()
     bad: dict[str, int] = {}
-    for role, spec in cfg.points.items():
+    for role in cfg.points:
         col = ROLES[role][1]
-        lo, hi = ROLES[role][2]
-        lo = spec.min if spec.min is not None else lo
-        hi = spec.max if spec.max is not None else hi
+        lo, hi = cfg.plausible_range(role)
         if col in df:
             v = df[col].dropna()
             bad[col] = int(((v < lo) | (v > hi) | ~np.isfinite(v)).sum())

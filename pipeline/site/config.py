@@ -15,7 +15,7 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from pipeline.trends.units import ROLE_QUANTITY, UNIT_QUANTITY
+from pipeline.trends.units import ROLE_QUANTITY, UNIT_QUANTITY, default_range
 
 REQUIRED_ROLES = ("zone_temp", "outdoor_temp", "solar", "occupancy")
 # The HVAC load is either logged directly or derived from the air side (DESIGN.md).
@@ -165,6 +165,12 @@ class SiteConfig(_Strict):
     @property
     def tz(self) -> ZoneInfo:
         return ZoneInfo(self.site.timezone)
+
+    def plausible_range(self, role: str) -> tuple[float, float]:
+        """Range of believable SI values of a role: the point's min/max, else the role's default."""
+        lo, hi = default_range(role)
+        spec = self.points[role]
+        return (spec.min if spec.min is not None else lo, spec.max if spec.max is not None else hi)
 
     def column_to_role(self) -> dict[str, str]:
         return {spec.column: role for role, spec in self.points.items()}

@@ -19,7 +19,7 @@ import pandas as pd
 
 from pipeline.site.config import SiteConfig
 from pipeline.trends.timestamps import parse_timestamps
-from pipeline.trends.units import default_kind, default_range, to_si
+from pipeline.trends.units import to_si
 
 # a sample this far past "now" is a clock error, not a reading
 FUTURE_TOLERANCE = pd.Timedelta(hours=1)
@@ -214,9 +214,7 @@ def read_trend_file(
         if not m.any():
             continue
         si[m] = to_si(value[m].to_numpy(), spec.unit)
-        lo, hi = default_range(r)
-        lo = spec.min if spec.min is not None else lo
-        hi = spec.max if spec.max is not None else hi
+        lo, hi = site.plausible_range(r)
         out = m & si.notna() & ((si < lo) | (si > hi))
         reason[out & reason.isna()] = "out_of_range"
 
@@ -317,8 +315,3 @@ def _quarantine_records(bad: pd.DataFrame, wide: bool) -> pd.DataFrame:
     )
     per_line["point"] = "*"
     return per_line.reset_index()[cols]
-
-
-def default_kind_of(site: SiteConfig, role: str) -> str:
-    spec = site.points[role]
-    return spec.kind or default_kind(role)
