@@ -158,9 +158,9 @@ def findings(df: pd.DataFrame, ri: list[dict[str, Any]]) -> list[dict[str, str]]
         "claim": "The physics-informed (fluctuation) loss can hurt consistency.",
         "verdict": ("is silent (modnn_lc and modnn_c were not both run)" if not unconstrained
                     else "agrees" if worse else "does not agree"),
-        "evidence": ("adding the loss to the unconstrained ModNN (modnn_lc→modnn_c) raised the median "
-                     "TRV at: " + (", ".join(worse) if worse else "no training size")
-                     + "; median RI by size: "
+        "evidence": ("adding the loss to the unconstrained ModNN (modnn_lc→modnn_c) made the median "
+                     "consistency worse at: " + (", ".join(worse) if worse else "no training size")
+                     + "; median RI on TRV by size: "
                      + ", ".join(f"{d} d {m:+.2f}" for d, _, m in unconstrained)
                      + "; on the wrong-sign share: "
                      + ", ".join(f"{d} d {m:+.2f}" for d, _, m in sign)
@@ -175,8 +175,9 @@ def findings(df: pd.DataFrame, ri: list[dict[str, Any]]) -> list[dict[str, str]]
         "verdict": "agrees" if zero else "does not agree",
         "evidence": (f"{len(cons)} constrained runs: TRV max {cons['trv_ch'].max():.3g} °C·h, wrong-sign "
                      f"max {cons['wrong_sign_fraction'].max():.3%}; {len(uncons)} unconstrained runs: "
-                     f"TRV median {uncons['trv_ch'].median():.3g} °C·h, "
-                     f"{(uncons['trv_ch'] > 0).mean():.0%} of them violate"),
+                     f"TRV > 0 in {(uncons['trv_ch'] > 0).mean():.0%} of them, a wrong sign of dT/du in "
+                     f"{(uncons['wrong_sign_fraction'] > 0).mean():.0%} (median share "
+                     f"{uncons['wrong_sign_fraction'].median():.2%})"),
     })  # fmt: skip
     return out
 
