@@ -10,21 +10,27 @@ import io
 from pathlib import Path
 from typing import Any
 
-import matplotlib
 
-matplotlib.use("Agg")  # headless: no display on servers or in CI
-import matplotlib.pyplot as plt  # noqa: E402
+def pyplot() -> Any:
+    """matplotlib.pyplot on the headless Agg backend, imported on first use (it costs ~0.3 s,
+    which the Dagster code server should not pay at load time)."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # no display on servers or in CI
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def figure(width: float = 10.0, height: float = 3.5, rows: int = 1) -> tuple[Any, Any]:
-    return plt.subplots(rows, 1, figsize=(width, height * rows), squeeze=False, sharex=True)
+    return pyplot().subplots(rows, 1, figsize=(width, height * rows), squeeze=False, sharex=True)
 
 
 def png_bytes(fig: Any, dpi: int = 90) -> bytes:
     buf = io.BytesIO()
     fig.tight_layout()
     fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
+    pyplot().close(fig)
     return buf.getvalue()
 
 

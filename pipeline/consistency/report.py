@@ -22,10 +22,9 @@ __all__ = [
 
 
 def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
-    import matplotlib
+    from pipeline.plots import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     paths: dict[str, Path] = {}
     d = ev.pred_c.shape[1]

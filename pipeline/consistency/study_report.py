@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from matplotlib.ticker import NullFormatter
 
 from pipeline import plots
 from pipeline.consistency.rule_importance import RULES, VARIANT_RULES
@@ -38,6 +37,8 @@ def _by_size(df: pd.DataFrame, metric: str, ax: Any, title: str, log: bool) -> N
     if log:
         ax.set_yscale("symlog", linthresh=1e-3)
     ax.set_xscale("log")
+    from matplotlib.ticker import NullFormatter
+
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(
         sorted(df["train_days"].unique()), [str(d) for d in sorted(df["train_days"].unique())]

@@ -100,10 +100,9 @@ def format_report(report: dict[str, Any]) -> str:
 
 def zone_temperature_png(truth: pd.DataFrame, max_days: int = 14) -> bytes:
     """PNG of zone temperature against its bounds over the last `max_days` days."""
-    import matplotlib
+    from pipeline.plots import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     part = truth.tail(max_days * 96)
     x = pd.to_datetime(part["local_time"].map(lambda t: t.replace(tzinfo=None)))
