@@ -10,7 +10,7 @@ import pandas as pd
 
 from pipeline.paths import PROJECT_ROOT, shared_data_dir
 
-LINK_OFFICE_SITE = PROJECT_ROOT / "sites" / "link_office_2021.toml"
+LINK_OFFICE_SITE = PROJECT_ROOT / "sites" / "link_office.toml"
 
 
 def link_office_csv() -> Path:

@@ -156,7 +156,7 @@ def test_cli_ingest_real_data(tmp_path: Path, link_csv: Path) -> None:
             [
                 "ingest",
                 "--site",
-                str(SITES / "link_office_2021.toml"),
+                str(SITES / "link_office.toml"),
                 str(link_csv),
                 "--json",
                 str(out),

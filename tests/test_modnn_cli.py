@@ -11,7 +11,7 @@ from pipeline.cli.fit import main
 from pipeline.datasets import link_office_csv
 from pipeline.paths import PROJECT_ROOT
 
-SITE = PROJECT_ROOT / "sites" / "link_office_2021.toml"
+SITE = PROJECT_ROOT / "sites" / "link_office.toml"
 
 
 def test_missing_data_file_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
