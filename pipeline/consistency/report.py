@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.consistency.evaluate import DEFAULT_LEVELS_KW, Evaluation, evaluate, evaluate_full
+from pipeline.consistency.guideline import guideline, guideline_markdown
 
 __all__ = [
     "DEFAULT_LEVELS_KW",
@@ -17,7 +18,6 @@ __all__ = [
     "build_report",
     "evaluate",
     "evaluate_full",
-    "verdict",
 ]
 
 
@@ -112,45 +112,31 @@ def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
     return paths
 
 
-def verdict(metrics: dict[str, Any], mae_threshold_c: float = 0.5) -> list[tuple[str, bool, str]]:
-    """The paper's guideline steps 1-2 as pass/fail with the reason."""
-    m = metrics
-    return [
-        (
-            "accurate enough",
-            m["mae_c"] <= mae_threshold_c,
-            f"rolling MAE {m['mae_c']:.3f} °C vs gate {mae_threshold_c} °C",
-        ),
-        (
-            "physically consistent",
-            m["trv_ch"] == 0 and m["wrong_sign_fraction"] == 0,
-            f"TRV {m['trv_ch']:.4g} °C·h, wrong-sign Jacobian share {m['wrong_sign_fraction']:.3%}",
-        ),
-    ]
-
-
 def build_report(
     evaluation: Evaluation,
     out_dir: str | Path,
     fit_summary: dict[str, Any] | None = None,
     mae_threshold_c: float = 0.5,
+    study_ri: list[dict[str, Any]] | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], Path, list[Path]]:
-    """Write report.json, report.md and the PNG plots into out_dir; return (dict, md path, pngs)."""
+    """Write report.json, report.md and the PNG plots into out_dir; return (dict, md path, pngs).
+
+    The verdict is the paper's four-step guideline (`guideline.py`); `study_ri`, the rule
+    importance of a prior-value study, lets step 3 name the prior to add.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    data = {**evaluation.metrics, **(fit_summary or {})}
+    data = {**evaluation.metrics, **(fit_summary or {}), **(extra or {})}
+    data["mae_threshold_c"] = mae_threshold_c
     pngs = _plots(evaluation, out)
-    checks = verdict(data, mae_threshold_c)
-    data["verdict"] = {name: {"pass": ok, "why": why} for name, ok, why in checks}
+    data["guideline"] = guideline(data, mae_threshold_c, study_ri)
     (out / "report.json").write_text(json.dumps(data, indent=2, default=str))
     lead = data["mae_by_lead_c"]
     lines = [
         f"# Consistency report — {data['variant']}",
         "",
-        "| step | verdict | why |",
-        "| --- | --- | --- |",
-        *[f"| {name} | {'PASS' if ok else 'FAIL'} | {why} |" for name, ok, why in checks],
-        "",
+        guideline_markdown(data["guideline"]),
         f"- test windows: {data['n_test_windows']} (every start step), horizon {data['horizon_steps']} steps",
         f"- MAE {data['mae_c']:.3f} °C, RMSE {data['rmse_c']:.3f} °C; by lead: "
         + ", ".join(f"{k} {v:.3f}" for k, v in lead.items()),

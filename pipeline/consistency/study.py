@@ -115,7 +115,7 @@ def data_hash(clean: pd.DataFrame) -> str:
 
 def study_spans(clean: pd.DataFrame, cell: Cell) -> Any:
     """Fixed validation and test spans; this cell's N training days right before them."""
-    from pipeline.modnn.windows import Span, Spans
+    from pipeline.modnn.windows import spans_from_edges
 
     ts = pd.DatetimeIndex(clean["ts_utc"])
     t0 = ts[0]
@@ -131,11 +131,7 @@ def study_spans(clean: pd.DataFrame, cell: Cell) -> Any:
         have = (ts[-1] - t0) / day
         need = cell.max_train_days + cell.val_days + cell.test_days
         raise ValueError(f"the study needs {need} days of clean data, the data has {have:.1f}")
-    idx = [int(ts.searchsorted(e)) for e in edges]
-    names = ("train", "val", "test")
-    return Spans(
-        *[Span(n, idx[i], idx[i + 1], edges[i], edges[i + 1]) for i, n in enumerate(names)]
-    )
+    return spans_from_edges(ts, edges)
 
 
 def run_cell(clean_path: str, cell: Cell, levels_kw: Sequence[float]) -> dict[str, Any]:

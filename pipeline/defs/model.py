@@ -22,13 +22,6 @@ def _model_dir(site_name: str) -> Path:
     return p
 
 
-def _load_clean(site_name: str) -> pd.DataFrame:
-    parquet = paths.clean_parquet_path(site_name)
-    if not parquet.exists():
-        raise dg.Failure(f"no clean data at {parquet}: materialise clean_15min first")
-    return pd.read_parquet(parquet)
-
-
 class RegimeWindowsConfig(dg.Config):
     """Chronological days of the current regime for training, validation and test."""
 
@@ -52,7 +45,7 @@ def regime_windows(
     from pipeline.modnn.windows import split_spans, window_starts
 
     cfg = site.load()
-    clean = _load_clean(cfg.site.name)
+    clean = site.clean()
     regime = config.regime or str(clean["regime"].iloc[-1])
     try:
         spans = split_spans(
@@ -89,11 +82,9 @@ def regime_windows(
 
 
 def _spans_from_json(path: Path) -> Any:
-    from pipeline.modnn.windows import Span, Spans
+    from pipeline.modnn.windows import Spans
 
-    d = json.loads(path.read_text())["spans"]
-    return Spans(*[Span(n, d[n]["start"], d[n]["stop"], pd.Timestamp(d[n]["start_ts"]),
-                        pd.Timestamp(d[n]["stop_ts"])) for n in ("train", "val", "test")])  # fmt: skip
+    return Spans.from_dict(json.loads(path.read_text())["spans"])
 
 
 class ModelTrainingConfig(dg.Config):
@@ -123,7 +114,7 @@ def pimodnn_model(
     from pipeline.modnn.train import fit, format_progress
 
     cfg = site.load()
-    clean = _load_clean(cfg.site.name)
+    clean = site.clean()
     windows_path = _model_dir(cfg.site.name) / "regime_windows.json"
     spans = _spans_from_json(windows_path)
     model_cfg = ModelConfig(
@@ -182,26 +173,24 @@ def consistency_report(
     context: dg.AssetExecutionContext, site: SiteResource, mlflow: MlflowResource
 ) -> dg.MaterializeResult:
     from pipeline.consistency.evaluate import evaluate_full
-    from pipeline.consistency.guideline import guideline, guideline_markdown
     from pipeline.consistency.report import build_report
     from pipeline.modnn.io import load_bundle
 
     cfg = site.load()
-    clean = _load_clean(cfg.site.name)
+    clean = site.clean()
     model_dir = _model_dir(cfg.site.name)
     spans = _spans_from_json(model_dir / "regime_windows.json")
     bundle = load_bundle(model_dir / "current")
     registered = json.loads((model_dir / "current" / "mlflow.json").read_text())
     ev = evaluate_full(bundle, clean, spans, cfg.model.load_levels_kw)
     out_dir = model_dir / "report"
-    data, md_path, pngs = build_report(ev, out_dir, mae_threshold_c=cfg.model.mae_threshold_c)
-    data |= {"constrained": bundle.config.constrained, "mae_threshold_c": cfg.model.mae_threshold_c,
-             "model_version": registered["version"], "mlflow_run_id": registered["run_id"]}  # fmt: skip
     study_json = paths.state_dir() / "study" / cfg.site.name / "report" / "study.json"
     study_ri = json.loads(study_json.read_text())["ri"] if study_json.exists() else None
-    data["guideline"] = guideline(data, cfg.model.mae_threshold_c, study_ri)
-    (out_dir / "report.json").write_text(json.dumps(data, indent=2, default=str))
-    md_path.write_text(md_path.read_text() + "\n" + guideline_markdown(data["guideline"]))
+    extra = {"constrained": bundle.config.constrained, "model_version": registered["version"],
+             "mlflow_run_id": registered["run_id"]}  # fmt: skip
+    data, md_path, pngs = build_report(
+        ev, out_dir, mae_threshold_c=cfg.model.mae_threshold_c, study_ri=study_ri, extra=extra
+    )
     client = mlflow.client()
     with client.start_run(run_id=registered["run_id"]):
         client.log_metrics({k: float(v) for k, v in data.items()
@@ -210,7 +199,7 @@ def consistency_report(
         client.log_artifacts(str(out_dir), artifact_path="consistency_report")
     md = md_path.read_text()
     for p in pngs:  # embed the images so the report renders inside the Dagster UI
-        md = md.replace(f"]({p.name})", f"](data:image/png;base64,{_b64(p)})")
+        md = md.replace(f"]({p.name})", f"]({plots.data_uri(p.read_bytes())})")
     context.log.info(f"MAE {data['mae_c']:.3f} °C, TRV {data['trv_ch']:.4g} °C·h, "
                      f"wrong sign {data['wrong_sign_fraction']:.3%}")  # fmt: skip
     return dg.MaterializeResult(
@@ -229,12 +218,6 @@ def consistency_report(
             "report_json": dg.MetadataValue.path(str(out_dir / "report.json")),
         }
     )
-
-
-def _b64(path: Path) -> str:
-    import base64
-
-    return base64.b64encode(path.read_bytes()).decode()
 
 
 def _report_json(site: SiteResource) -> dict[str, Any]:

@@ -50,7 +50,7 @@ def prior_value_study(
         epochs=config.epochs if config.epochs is not None else s.epochs,
         workers=config.workers or s.workers,
     )
-    clean = pd.read_parquet(paths.clean_parquet_path(cfg.site.name))
+    clean = site.clean()
     regime = config.regime or str(clean["regime"].iloc[-1])
     clean = clean[clean["regime"].astype(str) == regime].reset_index(drop=True)
     study_dir = paths.state_dir() / "study" / cfg.site.name

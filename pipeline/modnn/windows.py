@@ -68,6 +68,20 @@ class Spans:
             for s in (self.train, self.val, self.test)
         }
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Spans:
+        return cls(*[Span(n, int(d[n]["start"]), int(d[n]["stop"]), pd.Timestamp(d[n]["start_ts"]),
+                          pd.Timestamp(d[n]["stop_ts"])) for n in ("train", "val", "test")])  # fmt: skip
+
+
+def spans_from_edges(ts: pd.DatetimeIndex, edges: list[pd.Timestamp]) -> Spans:
+    """Train/val/test spans between four time edges [t0, t1, t2, t3] of a sorted index."""
+    idx = [int(ts.searchsorted(e)) for e in edges]  # unit-safe (parquet may hold µs)
+    names = ("train", "val", "test")
+    return Spans(
+        *[Span(n, idx[i], idx[i + 1], edges[i], edges[i + 1]) for i, n in enumerate(names)]
+    )
+
 
 @dataclass(frozen=True)
 class Scaler:
@@ -173,10 +187,7 @@ def split_spans(
     if edges[-1] > ts[-1] + STEP:
         have = (ts[-1] + STEP - t0) / pd.Timedelta(days=1)
         raise ValueError(f"need {bounds[-1]:g} days of clean data, have {have:.1f}")
-    idx = [int(np.searchsorted(ts.asi8, e.value)) for e in edges]
-    names = ("train", "val", "test")
-    made = [Span(n, idx[i], idx[i + 1], edges[i], edges[i + 1]) for i, n in enumerate(names)]
-    return Spans(*made)
+    return spans_from_edges(ts, edges)
 
 
 def window_starts(
