@@ -22,11 +22,11 @@ import time
 from pathlib import Path
 
 from pipeline import paths
-from pipeline.consistency.study import StudyGrid, run_study
-from pipeline.consistency.study_report import write_report
 from pipeline.site.config import load_site
-from pipeline.site.virtual.simulate import simulate_site
+from pipeline.study.report import write_report
+from pipeline.study.runner import StudyGrid, run_study
 from pipeline.trends import ingest
+from pipeline.virtual_site.simulate import simulate_site
 
 
 def main() -> None:
@@ -64,23 +64,32 @@ def main() -> None:
                 summary = ingest.ingest_files(con, site, sim.files)
                 clean = ingest.build_clean(con, site)
             clean.to_parquet(parquet, index=False)
-            print(f"ingest + clean: {time.perf_counter() - t1:.1f} s, {summary.rows_in} rows in, "
-                  f"{summary.rows_quarantined} quarantined, {len(clean)} clean steps")  # fmt: skip
+            print(
+                f"ingest + clean: {time.perf_counter() - t1:.1f} s, {summary.rows_in} rows in, "
+                f"{summary.rows_quarantined} quarantined, {len(clean)} clean steps"
+            )
     import pandas as pd
 
     clean = pd.read_parquet(parquet)
     grid = StudyGrid(
-        train_days=sizes, val_days=7, test_days=15, seeds=args.seeds, epochs=args.epochs,
-        workers=args.workers, max_train_windows=args.max_train_windows,
-    )  # fmt: skip
+        train_days=sizes,
+        val_days=7,
+        test_days=15,
+        seeds=args.seeds,
+        epochs=args.epochs,
+        workers=args.workers,
+        max_train_windows=args.max_train_windows,
+    )
     t2 = time.perf_counter()
     result = run_study(clean, grid, work / "cells", site.model.load_levels_kw)
     runs = result.runs
     print(f"study: {len(runs)} runs ({result.cached} cached) in {time.perf_counter() - t2:.0f} s")
     for r in runs:
-        print(f"  {r['variant']:<8} {r['train_days']:>3} d seed {r['seed']}: MAE {r['mae_c']:.3f} °C  "
-              f"TRV {r['trv_ch']:.4g} °C·h  wrong sign {r['wrong_sign_fraction']:.3%}  "
-              f"{r['epochs']} epochs {r['train_seconds']:.0f} s")  # fmt: skip
+        print(
+            f"  {r['variant']:<8} {r['train_days']:>3} d seed {r['seed']}: MAE {r['mae_c']:.3f} °C  "
+            f"TRV {r['trv_ch']:.4g} °C·h  wrong sign {r['wrong_sign_fraction']:.3%}  "
+            f"{r['epochs']} epochs {r['train_seconds']:.0f} s"
+        )
     rep = write_report(
         result.as_dict(), args.report, "Value of prior knowledge — virtual office, a year (2025)"
     )

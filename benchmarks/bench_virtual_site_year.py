@@ -12,10 +12,10 @@ import datetime as dt
 import tempfile
 import time
 
-from pipeline.site.virtual.baseline import Excitation, Guideline36Baseline
-from pipeline.site.virtual.gains import GainsConfig, OfficeGains
-from pipeline.site.virtual.simulate import run_closed_loop, simulate_site
-from pipeline.site.virtual.trendlog import TrendLogSettings
+from pipeline.hvac.baseline import Excitation, Guideline36Baseline
+from pipeline.virtual_site.gains import GainsConfig, OfficeGains
+from pipeline.virtual_site.simulate import run_closed_loop, simulate_site
+from pipeline.virtual_site.trendlog import TrendLogSettings
 
 
 def main() -> None:
@@ -34,18 +34,25 @@ def main() -> None:
         excitation=Excitation(seed=1),
     )
     seconds = time.perf_counter() - t0
-    print(f"year of 15-minute simulation: {len(truth)} steps in {seconds:.1f} s "
-          f"({seconds / len(truth) * 1e6:.0f} us/step) -- target < 60 s")  # fmt: skip
+    print(
+        f"year of 15-minute simulation: {len(truth)} steps in {seconds:.1f} s "
+        f"({seconds / len(truth) * 1e6:.0f} us/step) -- target < 60 s"
+    )
     if args.with_trends:
         with tempfile.TemporaryDirectory() as out:
             t1 = time.perf_counter()
             result = simulate_site(
-                days=365, weather=args.weather, start=start, out_dir=out,
+                days=365,
+                weather=args.weather,
+                start=start,
+                out_dir=out,
                 trend_settings=TrendLogSettings(seed=2),
-            )  # fmt: skip
+            )
             total = time.perf_counter() - t1
-        print(f"simulate_site (year, with trend logs): {total:.1f} s, {result.rows} rows, "
-              f"{result.seconds}")  # fmt: skip
+        print(
+            f"simulate_site (year, with trend logs): {total:.1f} s, {result.rows} rows, "
+            f"{result.seconds}"
+        )
 
 
 if __name__ == "__main__":

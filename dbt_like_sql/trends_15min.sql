@@ -14,7 +14,7 @@ grid as (
     select r.site, r.role, r.kind, r.max_fill_s, g.ts_utc
     from roles as r
     join span as s using (site),
-        unnest(range(s.t_first, s.t_last + interval 15 minute, interval 15 minute)) as g(ts_utc)
+        unnest(range(s.t_first, s.t_last + interval {{ var('step_minutes') }} minute, interval {{ var('step_minutes') }} minute)) as g(ts_utc)
 ),
 joined as (
     select
@@ -37,7 +37,7 @@ filled as (
         case
             when value is not null then value
             when t_prev is null or t_next is null then null
-            when extract(epoch from t_next - t_prev) - 900 > max_fill_s then null
+            when extract(epoch from t_next - t_prev) - {{ var('step_seconds') }} > max_fill_s then null
             when kind = 'cov' then v_prev
             else v_prev + (v_next - v_prev)
                  * extract(epoch from ts_utc - t_prev) / extract(epoch from t_next - t_prev)
@@ -45,7 +45,7 @@ filled as (
         case
             when value is not null then 0
             when t_prev is null or t_next is null then 2
-            when extract(epoch from t_next - t_prev) - 900 > max_fill_s then 2
+            when extract(epoch from t_next - t_prev) - {{ var('step_seconds') }} > max_fill_s then 2
             else 1
         end as flag
     from joined
@@ -70,10 +70,10 @@ wide as (
 select
     * exclude (hvac_load_logged_w),
     -- DESIGN.md: where no load is logged it follows from the air side,
-    -- u = rho c_p Q_sup (T_sup - T_zone), rho = 1.2 kg/m3, c_p = 1005 J/(kg K).
+    -- u = rho c_p Q_sup (T_sup - T_zone), rho and c_p from pipeline/constants.py.
     coalesce(
         hvac_load_logged_w,
-        1.2 * 1005.0 * supply_airflow_m3s * (supply_temp_c - zone_temp_c)
+        {{ var('rho_air') }} * {{ var('cp_air') }} * supply_airflow_m3s * (supply_temp_c - zone_temp_c)
     ) as hvac_load_w
 from wide
 order by site, ts_utc

@@ -11,8 +11,8 @@ with held as (
         least(
             coalesce(lead(ts_utc) over (partition by site, role order by ts_utc),
                      -- a point's last sample holds to the end of the site's data
-                     greatest(max(ts_utc) over (partition by site) + interval 15 minute,
-                              ts_utc + interval 15 minute)),
+                     greatest(max(ts_utc) over (partition by site) + interval {{ var('step_minutes') }} minute,
+                              ts_utc + interval {{ var('step_minutes') }} minute)),
             ts_utc + to_seconds(max_hold_s)
         ) as t1
     from {{ ref('stg_trends') }}
@@ -21,9 +21,9 @@ pieces as (
     select
         h.*,
         bin,
-        extract(epoch from least(h.t1, bin + interval 15 minute) - greatest(h.t0, bin)) as overlap_s
+        extract(epoch from least(h.t1, bin + interval {{ var('step_minutes') }} minute) - greatest(h.t0, bin)) as overlap_s
     from held as h,
-        unnest(range(time_bucket(interval 15 minute, h.t0), h.t1, interval 15 minute)) as b(bin)
+        unnest(range(time_bucket(interval {{ var('step_minutes') }} minute, h.t0), h.t1, interval {{ var('step_minutes') }} minute)) as b(bin)
 )
 select
     site,
@@ -33,7 +33,7 @@ select
     bin as ts_utc,
     case when any_value(kind) = 'cov' then arg_min(value, t0)
          else sum(value * overlap_s) / sum(overlap_s) end as value,
-    sum(overlap_s) / 900.0 as coverage
+    sum(overlap_s) / {{ var('step_seconds') }}.0 as coverage
 from pieces
 where overlap_s > 0
 group by site, role, bin

@@ -4,7 +4,6 @@ import dagster as dg
 
 from pipeline.defs import ingest, jobs, model, sql_assets, study, virtual_site
 from pipeline.defs.resources import resources
-from pipeline.defs.site_resource import SiteResource
 
 
 @dg.definitions
@@ -18,14 +17,10 @@ def defs() -> dg.Definitions:
             model.regime_windows,
             model.pimodnn_model,
             model.consistency_report,
+            model.model_guideline,
             study.prior_value_study,
         ],
-        asset_checks=[
-            ingest.clean_15min_regular,
-            ingest.clean_15min_ranges,
-            ingest.clean_15min_coverage,
-            *model.MODEL_CHECKS,
-        ],
+        asset_checks=[*ingest.CLEAN_CHECKS, *model.MODEL_CHECKS],
         jobs=[jobs.demo_job],
-        resources={**resources(), "site": SiteResource()},
+        resources=resources(),
     )

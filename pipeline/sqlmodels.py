@@ -1,5 +1,7 @@
 """A small dbt-like loader: one `.sql` file per model in `dbt_like_sql/`, `{{ ref('name') }}`
-for dependencies. Each model becomes a DuckDB table of the same name.
+for dependencies and `{{ var('name') }}` for the constants of `pipeline/constants.py` (so the
+SQL writes no third copy of rho, c_p or the step). Each model becomes a DuckDB table of the
+same name.
 
 Plain Python (no Dagster): `pipeline.defs.sql_assets` turns these models into assets, and
 the CLI runs them directly with `run_models`.
@@ -14,10 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipeline.constants import SQL_VARS
 from pipeline.paths import PROJECT_ROOT
 
 SQL_DIR = PROJECT_ROOT / "dbt_like_sql"
 _REF = re.compile(r"\{\{\s*ref\(\s*['\"]([A-Za-z_][A-Za-z0-9_]*)['\"]\s*\)\s*\}\}")
+_VAR = re.compile(r"\{\{\s*var\(\s*['\"]([A-Za-z_][A-Za-z0-9_]*)['\"]\s*\)\s*\}\}")
 _TEMPLATE = re.compile(r"\{\{.*?\}\}|\{%.*?%\}", re.S)
 
 
@@ -37,17 +41,26 @@ class SqlModel:
 
     @property
     def code_version(self) -> str:
-        return hashlib.sha256(self.sql.encode()).hexdigest()[:16]
+        return hashlib.sha256(self.rendered().encode()).hexdigest()[:16]  # constants count too
 
     def rendered(self) -> str:
-        out = _REF.sub(lambda m: m.group(1), self.sql)
+        out = _REF.sub(lambda m: m.group(1), _VAR.sub(self._var, self.sql))
         leftover = _TEMPLATE.search(out)
         if leftover:
             line = out[: leftover.start()].count("\n") + 1
             raise SqlModelError(
-                f"{self.path}:{line}: unsupported template {leftover.group(0)!r} (only ref())"
+                f"{self.path}:{line}: unsupported template {leftover.group(0)!r} (only ref(), var())"
             )
         return out
+
+    def _var(self, m: re.Match[str]) -> str:
+        try:
+            return repr(SQL_VARS[m.group(1)])
+        except KeyError:
+            line = self.sql[: m.start()].count("\n") + 1
+            raise SqlModelError(
+                f"{self.path}:{line}: unknown var {m.group(1)!r} (known: {sorted(SQL_VARS)})"
+            ) from None
 
 
 def load_models(sql_dir: Path = SQL_DIR) -> dict[str, SqlModel]:

@@ -1,7 +1,10 @@
-"""Shared fixtures: every test gets its own state folder (warehouse, parquet, MLflow)."""
+"""Shared fixtures: every test gets its own state folder (warehouse, parquet, MLflow), and the
+whole run must leave the working tree as it found it (nothing a run produces lands in git)."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -10,14 +13,23 @@ from pipeline import paths
 
 LINK_CSV = paths.shared_data_dir() / "link_office_2021" / "link_office_2021.csv"
 SITES = paths.PROJECT_ROOT / "sites"
+# what a test run may add beside the sources: caches of the tools themselves
+_TOOL_CACHES = ("__pycache__", ".pytest_cache", ".hypothesis", ".mypy_cache", ".ruff_cache")
+_BEFORE = pytest.StashKey[set[str] | None]()
 
 
 @pytest.fixture(autouse=True)
 def isolated_state(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     state = tmp_path / "state"
+    (state / "mlflow").mkdir(parents=True)
     monkeypatch.setenv("THERMOPILOT_STATE", str(state))
     monkeypatch.delenv("THERMOPILOT_DUCKDB", raising=False)
-    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    # MLflow points at this test's state too, so no stray call can write ./mlruns
+    uri = f"sqlite:///{state / 'mlflow' / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    if "mlflow" in sys.modules:  # mlflow keeps the last URI in-process: reset it as well
+        sys.modules["mlflow"].set_tracking_uri(uri)
+        sys.modules["mlflow"].set_registry_uri(uri)
     return state
 
 
@@ -28,3 +40,37 @@ def link_csv() -> Path:
             f"real data not present at {LINK_CSV} (it lives in ../shared/data beside the project)"
         )
     return LINK_CSV
+
+
+def _tree_status() -> set[str] | None:
+    """git status with ignored files too (an ignored mlruns/ is still a leak); None outside git."""
+    try:
+        out = subprocess.run(
+            ["git", "status", "--porcelain", "--ignored"],
+            cwd=paths.PROJECT_ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    entries = {line[3:] for line in out.splitlines()}
+    return {e for e in entries if not any(c in Path(e).parts for c in _TOOL_CACHES)}
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    session.config.stash[_BEFORE] = _tree_status()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """The test that a full run leaves `git status` clean: it fails the session otherwise."""
+    before, after = session.config.stash.get(_BEFORE, None), _tree_status()
+    if before is None or after is None:
+        return
+    new = sorted(after - before)
+    if new:
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        msg = f"the test run left files in the working tree: {', '.join(new)}"
+        if reporter is not None:
+            reporter.write_line(f"FAILED working tree check: {msg}", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

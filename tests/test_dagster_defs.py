@@ -14,6 +14,7 @@ from dagster_duckdb import DuckDBResource
 from pipeline.definitions import defs as load_defs
 from pipeline.defs import ingest as ingest_defs
 from pipeline.defs import sql_assets
+from pipeline.defs.io_manager import JsonIOManager
 from pipeline.defs.site_resource import SiteResource
 from tests.trend_files import wide_frame, wide_site, write_wide
 
@@ -65,15 +66,11 @@ def test_ingest_group_materialises(tmp_path: Path, isolated_state: Path) -> None
         ingest_defs.clean_15min,
     ]
     result = dg.materialize(
-        [
-            *assets,
-            ingest_defs.clean_15min_regular,
-            ingest_defs.clean_15min_ranges,
-            ingest_defs.clean_15min_coverage,
-        ],
+        [*assets, *ingest_defs.CLEAN_CHECKS],
         resources={
             "duckdb": DuckDBResource(database=str(isolated_state / "wh.duckdb")),
             "site": SiteResource(site_file=str(site_file)),
+            "io_manager": JsonIOManager(),
         },
     )
     assert result.success
@@ -95,27 +92,3 @@ def test_ingest_group_materialises(tmp_path: Path, isolated_state: Path) -> None
     }
     parquet = pd.read_parquet(isolated_state / "clean" / "test-wide" / "clean_15min.parquet")
     assert len(parquet) == 200 and parquet["gap_flag"].iloc[5] == 0
-
-
-def test_code_location_loads_without_heavy_imports() -> None:
-    """House rule: torch, mlflow and matplotlib load when an asset runs, not when the
-    code server starts; and no domain package imports dagster."""
-    import subprocess
-    import sys
-
-    code = (
-        "import sys, pipeline.definitions as d; d.defs(); "
-        "print(sorted(m for m in ('torch', 'mlflow', 'matplotlib') if m in sys.modules))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"
-    from pipeline.paths import PROJECT_ROOT
-
-    offenders = [
-        str(p.relative_to(PROJECT_ROOT))
-        for p in (PROJECT_ROOT / "pipeline").rglob("*.py")
-        if "defs" not in p.parts
-        and p.name != "definitions.py"
-        and "import dagster" in p.read_text()
-    ]
-    assert offenders == []

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from pipeline.definitions import defs as load_defs
+from pipeline.defs import model as model_defs
+from pipeline.defs.resources import resources
 from pipeline.paths import PROJECT_ROOT
 
 
@@ -39,15 +41,15 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
             },
         }
     }
-    result = job.execute_in_process(
-        run_config=run_config, instance=dg.DagsterInstance.ephemeral(), raise_on_error=False
-    )
+    instance = dg.DagsterInstance.ephemeral()
+    result = job.execute_in_process(run_config=run_config, instance=instance, raise_on_error=False)
     mats = {
         m.asset_key.to_user_string(): m.materialization.metadata
         for m in result.get_asset_materialization_events()
     }
-    assert {"virtual_site_trends", "raw_trends", "clean_15min", "regime_windows", "pimodnn_model",
-            "consistency_report", "prior_value_study"} <= set(mats)  # fmt: skip
+    expected = {"virtual_site_trends", "raw_trends", "clean_15min", "regime_windows"}
+    expected |= {"pimodnn_model", "consistency_report", "prior_value_study"}
+    assert expected <= set(mats)
     study = mats["prior_value_study"]
     assert study["runs"].value == 6 and study["constrained_runs_max_trv_ch"].value == 0.0
     assert "RI on" not in study["rule_importance"].value  # a table, the plots are in the report
@@ -68,8 +70,8 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
     assert checks["mae_under_threshold"] == gate and result.success == gate
     # MLflow: the run has per-epoch losses and the consistency numbers; a version is registered
     registered = json.loads(
-        (isolated_state / "models" / "virtual-office" / "current" / "mlflow.json").read_text()
-    )
+        (isolated_state / "assets" / "pimodnn_model" / "__all__.json").read_text()
+    )["value"]
     mlflow.set_tracking_uri(f"sqlite:///{isolated_state / 'mlflow' / 'mlflow.db'}")
     client = mlflow.MlflowClient()
     run = client.get_run(registered["run_id"])
@@ -85,6 +87,29 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
     base, cooled = loaded.predict(windows), loaded.predict(more_cooling)
     assert base.shape == (2, 96) and np.isfinite(base).all()
     assert (cooled <= base).all() and (cooled < base).any()
+    if gate:  # the guideline reads the report and the study it depends on
+        assert mats["model_guideline"]["1. accurate enough"].value == "pass"
+
+    # consistency_report alone, as from the UI: it loads the spans, clean table and model that
+    # its upstream materialised (through the IO manager), not whatever a file holds now
+    again = dg.materialize(
+        [*defs.assets, *model_defs.MODEL_CHECKS],  # type: ignore[misc]
+        instance=instance,
+        resources=resources(),
+        selection=[model_defs.consistency_report],
+        raise_on_error=False,
+    )
+    md = {
+        m.asset_key.to_user_string(): m.materialization.metadata
+        for m in again.get_asset_materialization_events()
+    }["consistency_report"]
+    spans = json.loads((isolated_state / "assets" / "regime_windows" / "__all__.json").read_text())
+    assert md["n_test_windows"].value == spans["value"]["windows"]["test"]
+    assert md["mae_c"].value == report["mae_c"].value  # same model, same spans, same data
+    stored = json.loads(
+        (isolated_state / "assets" / "consistency_report" / "__all__.json").read_text()
+    )
+    assert stored["value"]["model_version"] == registered["version"]
 
 
 def test_site_file_of_the_demo_is_the_virtual_one() -> None:

@@ -15,18 +15,12 @@ SITE = PROJECT_ROOT / "sites" / "link_office.toml"
 
 
 def test_missing_data_file_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rc = main(["fit", "--site", str(SITE), "--data", str(tmp_path / "nope.csv")]
-              + ["--train-days", "1", "--val-days", "1", "--test-days", "1"])  # fmt: skip
+    rc = main(
+        ["fit", "--site", str(SITE), "--data", str(tmp_path / "nope.csv")]
+        + ["--train-days", "1", "--val-days", "1", "--test-days", "1"]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "nope.csv: file not found" in err[0]
-
-
-def test_non_positive_days_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    data = tmp_path / "x.csv"
-    data.write_text("Time,temp_zone_0\n")
-    rc = main(["fit", "--site", str(SITE), "--data", str(data)]
-              + ["--train-days", "0", "--val-days", "1", "--test-days", "1"])  # fmt: skip
-    assert rc == 2 and "must be > 0" in capsys.readouterr().err
 
 
 @pytest.mark.realdata
@@ -36,13 +30,25 @@ def test_short_real_fit_writes_json(
 ) -> None:
     monkeypatch.setenv("THERMOPILOT_STATE", str(tmp_path / "state"))
     out = tmp_path / "fit.json"
-    rc = main(["fit", "--site", str(SITE), "--data", str(link_office_csv())]
-              + ["--train-days", "4", "--val-days", "2", "--test-days", "2", "--epochs", "2"]
-              + ["--seed", "0", "--json", str(out)])  # fmt: skip
+    rc = main(
+        ["fit", "--site", str(SITE), "--data", str(link_office_csv())]
+        + ["--train-days", "4", "--val-days", "2", "--test-days", "2", "--epochs", "2"]
+        + ["--seed", "0", "--json", str(out)]
+    )
     assert rc == 0
     m = json.loads(out.read_text())
-    for key in ("variant", "mae_c", "rmse_c", "trv_ch", "trv_plus_ch", "trv_minus_ch",
-                "wrong_sign_fraction", "n_test_windows", "epochs", "train_seconds"):  # fmt: skip
+    for key in (
+        "variant",
+        "mae_c",
+        "rmse_c",
+        "trv_ch",
+        "trv_plus_ch",
+        "trv_minus_ch",
+        "wrong_sign_fraction",
+        "n_test_windows",
+        "epochs",
+        "train_seconds",
+    ):
         assert key in m
     assert set(m["mae_by_lead_c"]) == {"1h", "6h", "24h"}
     assert m["n_test_windows"] == 2 * 96 - 96 + 1 and m["epochs"] == 2

@@ -7,9 +7,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.consistency.study import StudyGrid, run_study, study_spans
-from pipeline.consistency.study_report import write_report
 from pipeline.datasets import link_office_csv, load_link_office
+from pipeline.study.report import write_report
+from pipeline.study.runner import StudyGrid, run_study, study_spans
 
 pytestmark = pytest.mark.skipif(
     not link_office_csv().is_file(), reason="real data not in ../shared/data"
@@ -34,8 +34,15 @@ def test_every_size_shares_the_validation_and_test_spans(clean: pd.DataFrame) ->
 
 
 def test_tiny_study_runs_caches_and_reports(clean: pd.DataFrame, tmp_path: Path) -> None:
-    grid = StudyGrid(train_days=(2, 3), val_days=1, test_days=1, seeds=1,
-                     variants=("lstm", "modnn_lc", "pimodnn"), epochs=1, workers=2)  # fmt: skip
+    grid = StudyGrid(
+        train_days=(2, 3),
+        val_days=1,
+        test_days=1,
+        seeds=1,
+        variants=("lstm", "modnn_lc", "pimodnn"),
+        epochs=1,
+        workers=2,
+    )
     messages: list[str] = []
     first = run_study(clean, grid, tmp_path / "cells", progress=messages.append)
     assert len(first.runs) == 6 and first.cached == 0

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from pipeline.consistency.rule_importance import (
+from pipeline.study.rule_importance import (
     EPS,
     RulePair,
     ri_table,

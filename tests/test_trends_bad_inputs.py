@@ -93,9 +93,15 @@ def test_duplicate_timestamps_with_different_values(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("bad", "reason"),
-    [("nan", "non_finite_value"), ("inf", "non_finite_value"), ("-inf", "non_finite_value"),
-     ("n/a", "unparseable_value"), ("72,5", "unparseable_value"), ("ERR", "unparseable_value")],
-)  # fmt: skip
+    [
+        ("nan", "non_finite_value"),
+        ("inf", "non_finite_value"),
+        ("-inf", "non_finite_value"),
+        ("n/a", "unparseable_value"),
+        ("72,5", "unparseable_value"),
+        ("ERR", "unparseable_value"),
+    ],
+)
 def test_nan_inf_and_text_values(tmp_path: Path, bad: str, reason: str) -> None:
     df = wide_frame(periods=6)
     df.loc[2, "OA-T"] = bad
@@ -201,12 +207,18 @@ def test_long_file_with_unknown_points_and_offsets(tmp_path: Path) -> None:
 def test_bad_site_files_name_file_and_key(tmp_path: Path) -> None:
     base = wide_site(tmp_path).read_text()
     cases = {
-        "missing role": (base.replace('occupancy    = { column = "OCC",   unit = "count" }\n', ""), "points: missing role(s) occupancy"),
+        "missing role": (
+            base.replace('occupancy    = { column = "OCC",   unit = "count" }\n', ""),
+            "points: missing role(s) occupancy",
+        ),
         "unknown unit": (base.replace('"W/m2"', '"lux"'), "points.solar.unit: unknown unit 'lux'"),
         "bad date": (base + '[[regimes]]\nname = "x"\nstart = "2024-13-45"\n', "regimes.0.start"),
-        "bad zone": (base.replace("America/New_York", "Mars/Olympus"), "site.timezone: unknown time zone"),
+        "bad zone": (
+            base.replace("America/New_York", "Mars/Olympus"),
+            "site.timezone: unknown time zone",
+        ),
         "bad toml": (base + "[[[", "not valid TOML"),
-    }  # fmt: skip
+    }
     for what, (text, expected) in cases.items():
         p = tmp_path / f"{what.replace(' ', '_')}.toml"
         p.write_text(text)

@@ -15,15 +15,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pipeline.constants import RHO_CP
+from pipeline.hvac.ahu import AhuAction, SiteObservation, air_side
+from pipeline.hvac.baseline import BaselineSettings, Excitation, Guideline36Baseline
 from pipeline.site.config import load_site
-from pipeline.site.virtual import engine as engine_mod
-from pipeline.site.virtual.ahu import RHO_CP, AhuAction, SiteObservation, air_side
-from pipeline.site.virtual.baseline import BaselineSettings, Excitation, Guideline36Baseline
-from pipeline.site.virtual.engine import EnergyPlusError, SimulationEnded, ZoneEngine, ZoneInputs
-from pipeline.site.virtual.gains import GainsConfig, OfficeGains
-from pipeline.site.virtual.simulate import SITE_FILE, run_closed_loop, simulate_site
-from pipeline.site.virtual.trendlog import POINTS
-from pipeline.site.virtual.weather import resolve
+from pipeline.virtual_site import engine as engine_mod
+from pipeline.virtual_site.engine import EnergyPlusError, SimulationEnded, ZoneEngine, ZoneInputs
+from pipeline.virtual_site.gains import GainsConfig, OfficeGains
+from pipeline.virtual_site.simulate import SITE_FILE, run_closed_loop, simulate_site
+from pipeline.virtual_site.trendlog import POINTS
+from pipeline.virtual_site.weather import resolve
 
 START = dt.date(2025, 6, 2)  # a Monday in early summer: cooling by day, quiet nights
 DAYS = 2

@@ -1,14 +1,21 @@
 """`thermopilot` command line: one module per command, each adding its own subparser.
 
-Exit codes: 0 success, 2 bad input (one-line error on stderr), 1 an unexpected failure.
+One voice for every command:
+- exit 0 on success;
+- exit 2 for bad input (a bad argument, an unreadable file, a bad site file): one line on
+  stderr, `thermopilot COMMAND: error: ...`, naming the file or the argument. Argparse's own
+  errors take the same one-line form;
+- anything else is a bug, not bad input: the traceback is printed and the exit code is 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 # Commands in the order `--help` lists them; each module has add_parser(subparsers).
 COMMANDS = ("ingest", "site", "fit", "study")
@@ -18,34 +25,62 @@ class UsageError(Exception):
     """Bad input the user can fix; printed as one line, exit code 2."""
 
 
+def bad_input_errors() -> tuple[type[BaseException], ...]:
+    """Exception types that mean "the input is wrong", whichever command raised them.
+    Imported on use: the modules that define them are the commands' own dependencies."""
+    from pipeline.site.config import SiteFileError
+    from pipeline.trends.read import TrendFileError
+
+    return (UsageError, SiteFileError, TrendFileError)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with errors as one line (`thermopilot fit: error: ...`), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0 (so `inf`, `nan` and `0` are refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="thermopilot",
         description="BMS trend logs -> clean data -> physics-informed zone model -> controller",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"pipeline.cli.{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"pipeline.cli.{name}":
-                raise
-            continue  # command not part of this build yet
-        module.add_parser(sub)
+        importlib.import_module(f"pipeline.cli.{name}").add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a one-line argument error (2)
+        return int(e.code or 0)
     try:
         return int(args.func(args) or 0)
-    except UsageError as e:
-        print(f"thermopilot {args.command}: error: {e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        if not isinstance(e, bad_input_errors()):
+            raise  # a bug: the traceback is the useful report
+        first = (str(e).splitlines() or [type(e).__name__])[0]
+        print(f"thermopilot {args.command}: error: {first}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -26,20 +26,17 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pipeline.cli import UsageError
-    from pipeline.site.config import SiteFileError, load_site
+    from pipeline.site.config import load_site
     from pipeline.trends import ingest
-    from pipeline.trends.read import TrendFileError
 
-    try:
-        site = load_site(args.site)
-        with ingest.connect(args.warehouse) as con:
-            summary = ingest.ingest_files(con, site, args.files)
+    site = load_site(args.site)
+    with ingest.connect(args.warehouse) as con:
+        summary = ingest.ingest_files(con, site, args.files)
+        try:
             clean = ingest.build_clean(con, site)
-            parquet = ingest.write_clean(con, site, clean, args.out)
-    except (SiteFileError, TrendFileError) as e:
-        raise UsageError(str(e)) from e
-    except ValueError as e:
-        raise UsageError(str(e)) from e
+        except ValueError as e:  # no clean row: name the files that were given
+            raise UsageError(f"{', '.join(map(str, args.files))}: {e}") from e
+        parquet = ingest.write_clean(con, site, clean, args.out)
     out: dict[str, Any] = summary.as_dict()
     out |= {
         "clean_rows": len(clean),

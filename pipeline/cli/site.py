@@ -29,7 +29,7 @@ def _date(text: str) -> dt.date:
 
 
 def add_parser(sub: Any) -> None:
-    from pipeline.site.virtual.simulate import DEFAULT_REGIME_CHANGE, DEFAULT_START
+    from pipeline.virtual_site.simulate import DEFAULT_REGIME_CHANGE, DEFAULT_START
 
     site = sub.add_parser("site", help="the EnergyPlus virtual site")
     site_sub = site.add_subparsers(dest="site_command", required=True, metavar="SUBCOMMAND")
@@ -57,9 +57,12 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the CSVs")
     p.add_argument(
-        "--start", type=_date, default=DEFAULT_START, metavar="DATE",
+        "--start",
+        type=_date,
+        default=DEFAULT_START,
+        metavar="DATE",
         help=f"first simulated day (default {DEFAULT_START})",
-    )  # fmt: skip
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of gains, excitation and logger")
     p.add_argument("--economizer", action="store_true", help="add a dry-bulb economizer")
     p.add_argument(
@@ -72,10 +75,10 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pipeline.cli import UsageError
-    from pipeline.site.virtual.engine import EnergyPlusError
-    from pipeline.site.virtual.report import format_report
-    from pipeline.site.virtual.simulate import simulate_site
-    from pipeline.site.virtual.weather import resolve
+    from pipeline.virtual_site.engine import EnergyPlusError
+    from pipeline.virtual_site.report import format_report
+    from pipeline.virtual_site.simulate import simulate_site
+    from pipeline.virtual_site.weather import resolve
 
     if args.days < 1:
         raise UsageError(f"--days must be at least 1, got {args.days}")

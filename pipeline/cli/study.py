@@ -26,14 +26,23 @@ def add_parser(sub: Any) -> None:
         "study", help="value of each physical prior: variants x training sizes x seeds"
     )
     p.add_argument("--site", required=True, type=Path, help="site file (TOML)")
-    p.add_argument("--data", required=True, nargs="+", type=Path, metavar="FILE",
-                   help="raw exports or a clean_15min parquet")  # fmt: skip
+    p.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        type=Path,
+        metavar="FILE",
+        help="raw exports or a clean_15min parquet",
+    )
     p.add_argument("--train-days", required=True, type=_int_list, help="e.g. 7,14,30")
     p.add_argument("--val-days", required=True, type=int)
     p.add_argument("--test-days", required=True, type=int)
     p.add_argument("--seeds", required=True, type=int, help="number of seeds (0..N-1)")
-    p.add_argument("--variants", type=lambda s: tuple(v.strip() for v in s.split(",") if v.strip()),
-                   help="comma-separated (default: all five)")  # fmt: skip
+    p.add_argument(
+        "--variants",
+        type=lambda s: tuple(v.strip() for v in s.split(",") if v.strip()),
+        help="comma-separated (default: all five)",
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="every run and the RI table as JSON")
     p.add_argument("--report", type=Path, metavar="DIR", help="write study.md and figures here")
     p.add_argument("--workers", type=int, default=2, help="parallel training processes (default 2)")
@@ -45,24 +54,36 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from pipeline import paths
     from pipeline.cli import UsageError
-    from pipeline.consistency.study import STUDY_VARIANTS, StudyGrid, run_study
-    from pipeline.consistency.study_report import write_report
-    from pipeline.site.config import SiteFileError, load_site
+    from pipeline.site.config import load_site
+    from pipeline.study.report import write_report
+    from pipeline.study.runner import STUDY_VARIANTS, StudyGrid, run_study
     from pipeline.trends.ingest import load_clean
-    from pipeline.trends.read import TrendFileError
+
+    site = load_site(args.site)
+    try:
+        grid = StudyGrid(
+            train_days=args.train_days,
+            val_days=args.val_days,
+            test_days=args.test_days,
+            seeds=args.seeds,
+            variants=args.variants or STUDY_VARIANTS,
+            epochs=args.epochs,
+            workers=args.workers,
+        )
+    except ValueError as e:
+        raise UsageError(str(e)) from e
+    try:
+        clean = load_clean(site, args.data)
+    except ValueError as e:  # e.g. no row of the files survived ingestion
+        raise UsageError(f"{', '.join(map(str, args.data))}: {e}") from e
+    cache = args.cache or paths.state_dir() / "study" / site.site.name
+
+    def progress(message: str) -> None:
+        print(message, file=sys.stderr, flush=True)
 
     try:
-        site = load_site(args.site)
-        grid = StudyGrid(
-            train_days=args.train_days, val_days=args.val_days, test_days=args.test_days,
-            seeds=args.seeds, variants=args.variants or STUDY_VARIANTS, epochs=args.epochs,
-            workers=args.workers,
-        )  # fmt: skip
-        clean = load_clean(site, args.data)
-        cache = args.cache or paths.state_dir() / "study" / site.site.name
-        result = run_study(clean, grid, cache, site.model.load_levels_kw,
-                           progress=lambda m: print(m, file=sys.stderr, flush=True))  # fmt: skip
-    except (SiteFileError, TrendFileError, ValueError) as e:
+        result = run_study(clean, grid, cache, site.model.load_levels_kw, progress=progress)
+    except ValueError as e:  # the spans do not fit the data
         raise UsageError(str(e)) from e
     out = result.as_dict()
     if args.report:

@@ -11,10 +11,11 @@ import pandas as pd
 import torch
 
 from pipeline.consistency import metrics as M
+from pipeline.constants import TRV_LEVELS_KW
 from pipeline.modnn.train import ModelBundle, predict
 from pipeline.modnn.windows import Spans, prepare
 
-DEFAULT_LEVELS_KW = (-4.0, -2.0, 0.0, 2.0, 4.0)
+DEFAULT_LEVELS_KW = TRV_LEVELS_KW
 
 
 @dataclass

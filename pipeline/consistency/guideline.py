@@ -27,25 +27,44 @@ def guideline(
     accurate = metrics["mae_c"] <= mae_threshold_c
     consistent = metrics["trv_ch"] == 0 and metrics["wrong_sign_fraction"] == 0
     steps = [
-        {"step": "1. accurate enough", "status": PASS if accurate else FAIL,
-         "why": f"rolling 24 h MAE {metrics['mae_c']:.3f} °C against the site's gate {mae_threshold_c} °C"},
-        {"step": "2. physically consistent", "status": PASS if consistent else FAIL,
-         "why": f"TRV {metrics['trv_ch']:.4g} °C·h, wrong sign of dT/du in {metrics['wrong_sign_fraction']:.3%} "
-                "of the Jacobian entries"},
-    ]  # fmt: skip
+        {
+            "step": "1. accurate enough",
+            "status": PASS if accurate else FAIL,
+            "why": f"rolling 24 h MAE {metrics['mae_c']:.3f} °C against the site's gate {mae_threshold_c} °C",
+        },
+        {
+            "step": "2. physically consistent",
+            "status": PASS if consistent else FAIL,
+            "why": f"TRV {metrics['trv_ch']:.4g} °C·h, wrong sign of dT/du in {metrics['wrong_sign_fraction']:.3%} "
+            "of the Jacobian entries",
+        },
+    ]
     if accurate and consistent:
         steps.append({"step": "3. which prior to add", "status": NA, "why": "steps 1 and 2 pass"})
     elif not study_ri:
-        steps.append({"step": "3. which prior to add", "status": TODO,
-                      "why": "no prior-value study yet: materialise prior_value_study to rank the priors"})  # fmt: skip
+        steps.append(
+            {
+                "step": "3. which prior to add",
+                "status": TODO,
+                "why": "no prior-value study yet: materialise prior_value_study to rank the priors",
+            }
+        )
     else:
         metric = "trv_ch" if not consistent else "mae_c"
         best = _best_rule(study_ri, metric)
-        why = (f"add the {best[0]} prior: largest median rule importance on {metric} ({best[1]:+.2f})"
-               if best else f"the study has no rule importance on {metric}")  # fmt: skip
+        why = (
+            f"add the {best[0]} prior: largest median rule importance on {metric} ({best[1]:+.2f})"
+            if best
+            else f"the study has no rule importance on {metric}"
+        )
         steps.append({"step": "3. which prior to add", "status": FAIL, "why": why})
-    steps.append({"step": "4. agent generalises", "status": TODO,
-                  "why": "no agent trained yet (sac_agent and controller_evaluation come with the control milestone)"})  # fmt: skip
+    steps.append(
+        {
+            "step": "4. agent generalises",
+            "status": TODO,
+            "why": "no agent trained yet (sac_agent and controller_evaluation come with the control milestone)",
+        }
+    )
     return steps
 
 

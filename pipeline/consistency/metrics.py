@@ -35,7 +35,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-STEPS_PER_HOUR = 4
+from pipeline.constants import STEPS_PER_HOUR
+
 LEADS = {"1h": 1, "6h": 6, "24h": 24}  # lead time in hours -> horizon step index h*4 - 1
 
 
@@ -53,10 +54,14 @@ def rolling_errors(pred_c: np.ndarray, meas_c: np.ndarray) -> dict[str, Any]:
         "mae_c": float(np.abs(err).mean()),
         "rmse_c": float(np.sqrt((err**2).mean())),
         "mae_by_lead_c": {
-            k: float(mae_lead[h * STEPS_PER_HOUR - 1]) for k, h in LEADS.items() if h * 4 <= d
+            k: float(mae_lead[h * STEPS_PER_HOUR - 1])
+            for k, h in LEADS.items()
+            if h * STEPS_PER_HOUR <= d
         },
         "rmse_by_lead_c": {
-            k: float(rmse_lead[h * STEPS_PER_HOUR - 1]) for k, h in LEADS.items() if h * 4 <= d
+            k: float(rmse_lead[h * STEPS_PER_HOUR - 1])
+            for k, h in LEADS.items()
+            if h * STEPS_PER_HOUR <= d
         },
         "mae_by_step_c": mae_lead,
         "rmse_by_step_c": rmse_lead,

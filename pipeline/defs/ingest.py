@@ -1,15 +1,20 @@
 """Ingest group: raw exports in the site's landing folder -> raw tables -> SQL -> clean_15min."""
 
+from pathlib import Path
+from typing import Any
+
 import dagster as dg
 import numpy as np
 import pandas as pd
 from dagster_duckdb import DuckDBResource
 
 from pipeline import paths, plots
+from pipeline.constants import STEP_SECONDS, STEPS_PER_DAY
 from pipeline.defs.site_resource import SiteResource
+from pipeline.site.units import clean_column
 from pipeline.trends import ingest
+from pipeline.trends.clean_table import CleanTable, CleanTableChanged
 from pipeline.trends.plots import clean_overview_png
-from pipeline.trends.units import ROLES
 
 RAW_SUFFIXES = {".csv", ".txt", ".tsv", ".parquet"}
 
@@ -60,11 +65,16 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
         )
     files_table = pd.DataFrame(
         [
-            {"file": f.path.rsplit("/", 1)[-1], "new": not f.skipped, "rows_in": f.rows_in,
-             "kept": f.rows_kept, "quarantined": f.rows_quarantined}
+            {
+                "file": f.path.rsplit("/", 1)[-1],
+                "new": not f.skipped,
+                "rows_in": f.rows_in,
+                "kept": f.rows_kept,
+                "quarantined": f.rows_quarantined,
+            }
             for f in summary.files
         ]
-    )  # fmt: skip
+    )
     yield dg.MaterializeResult(
         asset_key="raw_trends",
         metadata={
@@ -84,59 +94,61 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
     )
 
 
+def _clean_metadata(df: pd.DataFrame, parquet: Path) -> dict[str, Any]:
+    span_days = (df["ts_utc"].iloc[-1] - df["ts_utc"].iloc[0]).total_seconds() / 86400
+    span_days += 1 / STEPS_PER_DAY
+    coverage = ingest.coverage_by_point(df)
+    regimes = df.groupby("regime", sort=False)["ts_utc"].agg(["min", "max", "count"]).reset_index()
+    gap_steps = {str(k): int(v) for k, v in df["gap_flag"].value_counts().sort_index().items()}
+    return {
+        "dagster/row_count": len(df),
+        "span_utc": f"{df['ts_utc'].iloc[0]} .. {df['ts_utc'].iloc[-1]}",
+        "span_days": round(span_days, 2),
+        "gap_steps": dg.MetadataValue.json(gap_steps),
+        "coverage": dg.MetadataValue.json({k: round(v, 4) for k, v in coverage.items()}),
+        "regimes": dg.MetadataValue.md(regimes.to_markdown(index=False)),
+        "parquet": dg.MetadataValue.path(str(parquet)),
+        "plot": dg.MetadataValue.md(plots.markdown_image(clean_overview_png(df), "clean_15min")),
+    }
+
+
 @dg.asset(
     group_name="ingest",
     deps=["trends_15min"],
     kinds={"duckdb", "parquet"},
     pool="warehouse",
     description="One row per 15 minutes, SI units, UTC with local time of day, regime, gap flag "
-    "(0 measured, 1 short gap filled, 2 long gap left open). DuckDB table and parquet.",
+    "(0 measured, 1 short gap filled, 2 long gap left open). DuckDB table and parquet; hands on "
+    "a reference (path + sha256) that pins these exact rows for the model chain.",
 )
 def clean_15min(
     context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource
-) -> dg.MaterializeResult:
+) -> dg.Output[CleanTable]:
     cfg = site.load()
     with duckdb.get_connection() as con:
         df = ingest.build_clean(con, cfg, run_sql=False)
         parquet = ingest.write_clean(con, cfg, df)
-    span_days = (df["ts_utc"].iloc[-1] - df["ts_utc"].iloc[0]).total_seconds() / 86400 + 1 / 96
-    coverage = ingest.coverage_by_point(df)
-    regimes = df.groupby("regime", sort=False)["ts_utc"].agg(["min", "max", "count"]).reset_index()
-    context.log.info(f"clean_15min: {len(df)} rows over {span_days:.1f} days -> {parquet}")
-    return dg.MaterializeResult(
-        metadata={
-            "dagster/row_count": len(df),
-            "span_utc": f"{df['ts_utc'].iloc[0]} .. {df['ts_utc'].iloc[-1]}",
-            "span_days": round(span_days, 2),
-            "gap_steps": dg.MetadataValue.json(
-                {str(k): int(v) for k, v in df["gap_flag"].value_counts().sort_index().items()}
-            ),
-            "coverage": dg.MetadataValue.json({k: round(v, 4) for k, v in coverage.items()}),
-            "regimes": dg.MetadataValue.md(regimes.to_markdown(index=False)),
-            "parquet": dg.MetadataValue.path(str(parquet)),
-            "plot": dg.MetadataValue.md(
-                plots.markdown_image(clean_overview_png(df), "clean_15min")
-            ),
-        }
+    context.log.info(f"clean_15min: {len(df)} rows -> {parquet}")
+    return dg.Output(
+        CleanTable.of(cfg.site.name, parquet, df), metadata=_clean_metadata(df, parquet)
     )
 
 
-def _clean_frame(duckdb: DuckDBResource, site: SiteResource) -> pd.DataFrame:
-    with duckdb.get_connection() as con:
-        return con.execute(
-            "select * exclude (site) from clean_15min where site = ? order by ts_utc",
-            [site.load().site.name],
-        ).df()
+def _frame(table: CleanTable) -> pd.DataFrame:
+    try:
+        return table.load()
+    except CleanTableChanged as e:
+        raise dg.Failure(str(e)) from e
 
 
 @dg.asset_check(
     asset=clean_15min, blocking=True, description="Timestamps unique and exactly 15 minutes apart."
 )
-def clean_15min_regular(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
-    df = _clean_frame(duckdb, site)
+def clean_15min_regular(clean_15min: CleanTable) -> dg.AssetCheckResult:
+    df = _frame(clean_15min)
     steps = pd.to_datetime(df["ts_utc"], utc=True).diff().dropna().dt.total_seconds()
     dup = int(df["ts_utc"].duplicated().sum())
-    irregular = int((steps != 900).sum())
+    irregular = int((steps != STEP_SECONDS).sum())
     return dg.AssetCheckResult(
         passed=dup == 0 and irregular == 0 and len(df) > 0,
         metadata={"rows": len(df), "duplicate_timestamps": dup, "irregular_steps": irregular},
@@ -146,12 +158,12 @@ def clean_15min_regular(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetC
 @dg.asset_check(
     asset=clean_15min, blocking=True, description="Every value within its role's plausible range."
 )
-def clean_15min_ranges(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
-    df = _clean_frame(duckdb, site)
+def clean_15min_ranges(clean_15min: CleanTable, site: SiteResource) -> dg.AssetCheckResult:
+    df = _frame(clean_15min)
     cfg = site.load()
     bad: dict[str, int] = {}
     for role in cfg.points:
-        col = ROLES[role][1]
+        col = clean_column(role)
         lo, hi = cfg.plausible_range(role)
         if col in df:
             v = df[col].dropna()
@@ -165,14 +177,20 @@ def clean_15min_ranges(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCh
     asset=clean_15min,
     description="Share of steps with a value, per point, above the site's minimum.",
 )
-def clean_15min_coverage(duckdb: DuckDBResource, site: SiteResource) -> dg.AssetCheckResult:
-    df = _clean_frame(duckdb, site)
+def clean_15min_coverage(clean_15min: CleanTable, site: SiteResource) -> dg.AssetCheckResult:
+    df = _frame(clean_15min)
     cfg = site.load()
-    coverage = ingest.coverage_by_point(df)
-    low = {k: round(v, 4) for k, v in coverage.items() if v < cfg.cleaning.min_coverage}
+    coverage = {k: round(v, 4) for k, v in ingest.coverage_by_point(df).items()}
+    low = {k: v for k, v in coverage.items() if v < cfg.cleaning.min_coverage}
     return dg.AssetCheckResult(
         passed=not low,
         severity=dg.AssetCheckSeverity.WARN,
-        metadata={"min_coverage": cfg.cleaning.min_coverage, "below": dg.MetadataValue.json(low),
-                  "coverage": dg.MetadataValue.json({k: round(v, 4) for k, v in coverage.items()})},
-    )  # fmt: skip
+        metadata={
+            "min_coverage": cfg.cleaning.min_coverage,
+            "below": dg.MetadataValue.json(low),
+            "coverage": dg.MetadataValue.json(coverage),
+        },
+    )
+
+
+CLEAN_CHECKS = [clean_15min_regular, clean_15min_ranges, clean_15min_coverage]

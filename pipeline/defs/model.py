@@ -1,10 +1,12 @@
-"""Model group: regime_windows -> pimodnn_model (MLflow run + registered version) -> consistency_report.
+"""Model group: regime_windows -> pimodnn_model (MLflow run + registered version) ->
+consistency_report, and model_guideline (the paper's four-step verdict, which also reads the
+prior-value study).
 
-Assets hand over through files in the state folder (the spans JSON, the model bundle),
-so each step can be re-run on its own and inspected by hand.
+Every edge an asset reads is an input: the IO manager (defs/io_manager.py) hands over the clean
+table reference, the spans, the model reference and the report, so a re-run of one asset sees
+exactly what its upstream materialised. Checks take the report's value.
 """
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -14,12 +16,31 @@ import pandas as pd
 from pipeline import paths, plots
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
+from pipeline.modnn.model_ref import ModelRef
+from pipeline.modnn.windows import RegimeWindows
+from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+
+REPORT_METRICS = (
+    "mae_c",
+    "rmse_c",
+    "trv_ch",
+    "trv_plus_ch",
+    "trv_minus_ch",
+    "wrong_sign_fraction",
+)
 
 
 def _model_dir(site_name: str) -> Path:
     p = paths.state_dir() / "models" / site_name
     p.mkdir(parents=True, exist_ok=True)
     return p
+
+
+def _load_clean(table: CleanTable) -> pd.DataFrame:
+    try:
+        return table.load()
+    except CleanTableChanged as e:
+        raise dg.Failure(str(e)) from e
 
 
 class RegimeWindowsConfig(dg.Config):
@@ -31,21 +52,33 @@ class RegimeWindowsConfig(dg.Config):
     regime: str | None = None  # default: the regime in force at the end of the data
 
 
+def _spans_table(rw: RegimeWindows) -> str:
+    rows = [
+        {
+            "span": s.name,
+            "start_utc": str(s.start_ts),
+            "stop_utc": str(s.stop_ts),
+            "days": round(s.days, 2),
+            "windows": rw.windows[s.name],
+        }
+        for s in rw.spans.all()
+    ]
+    return pd.DataFrame(rows).to_markdown(index=False)
+
+
 @dg.asset(
     group_name="model",
-    deps=["clean_15min"],
     kinds={"python"},
     description="Train/validation/test spans of the current regime (declared in the site file or "
     "recorded by the drift sensor), chronological, never crossing a regime boundary or a long gap.",
 )
 def regime_windows(
-    context: dg.AssetExecutionContext, config: RegimeWindowsConfig, site: SiteResource
-) -> dg.MaterializeResult:
+    context: dg.AssetExecutionContext, config: RegimeWindowsConfig, clean_15min: CleanTable
+) -> dg.Output[RegimeWindows]:
     from pipeline.modnn.timeline import timeline_png
     from pipeline.modnn.windows import split_spans, window_starts
 
-    cfg = site.load()
-    clean = site.clean()
+    clean = _load_clean(clean_15min)
     regime = config.regime or str(clean["regime"].iloc[-1])
     try:
         spans = split_spans(
@@ -53,38 +86,26 @@ def regime_windows(
         )
     except ValueError as e:
         raise dg.Failure(f"regime {regime!r}: {e}") from e
-    windows = {
-        s.name: int(len(window_starts(clean, s))) for s in (spans.train, spans.val, spans.test)
-    }
-    out = {"site": cfg.site.name, "regime": regime, "spans": spans.to_dict(), "windows": windows,
-           "days": {"train": config.train_days, "val": config.val_days, "test": config.test_days}}  # fmt: skip
-    path = _model_dir(cfg.site.name) / "regime_windows.json"
-    path.write_text(json.dumps(out, indent=2))
-    context.log.info(f"regime {regime!r}: windows {windows}")
-    table = pd.DataFrame(
-        [{"span": s.name, "start_utc": str(s.start_ts), "stop_utc": str(s.stop_ts),
-          "days": round(s.n_rows / 96, 2), "windows": windows[s.name]}
-         for s in (spans.train, spans.val, spans.test)]
-    )  # fmt: skip
-    return dg.MaterializeResult(
+    rw = RegimeWindows(
+        site=clean_15min.site,
+        regime=regime,
+        spans=spans,
+        windows={s.name: int(len(window_starts(clean, s))) for s in spans.all()},
+        days={"train": config.train_days, "val": config.val_days, "test": config.test_days},
+        clean_sha256=clean_15min.sha256,
+    )
+    context.log.info(f"regime {regime!r}: windows {rw.windows}")
+    regimes_in_data = sorted(clean["regime"].astype(str).unique().tolist())
+    timeline = plots.markdown_image(timeline_png(clean, spans), "timeline")
+    return dg.Output(
+        rw,
         metadata={
             "regime": regime,
-            "regimes_in_data": dg.MetadataValue.json(
-                sorted(clean["regime"].astype(str).unique().tolist())
-            ),
-            "spans": dg.MetadataValue.md(table.to_markdown(index=False)),
-            "timeline": dg.MetadataValue.md(
-                plots.markdown_image(timeline_png(clean, spans), "timeline")
-            ),
-            "path": dg.MetadataValue.path(str(path)),
-        }
+            "regimes_in_data": dg.MetadataValue.json(regimes_in_data),
+            "spans": dg.MetadataValue.md(_spans_table(rw)),
+            "timeline": dg.MetadataValue.md(timeline),
+        },
     )
-
-
-def _spans_from_json(path: Path) -> Any:
-    from pipeline.modnn.windows import Spans
-
-    return Spans.from_dict(json.loads(path.read_text())["spans"])
 
 
 class ModelTrainingConfig(dg.Config):
@@ -97,7 +118,6 @@ class ModelTrainingConfig(dg.Config):
 
 @dg.asset(
     group_name="model",
-    deps=["regime_windows"],
     kinds={"pytorch", "mlflow"},
     description="A PI-ModNN (or an ablation variant) trained on the regime's training span with "
     "early stopping on its validation span; logged to MLflow and registered as <site>-pimodnn.",
@@ -105,45 +125,53 @@ class ModelTrainingConfig(dg.Config):
 def pimodnn_model(
     context: dg.AssetExecutionContext,
     config: ModelTrainingConfig,
-    site: SiteResource,
     mlflow: MlflowResource,
-) -> dg.MaterializeResult:
+    clean_15min: CleanTable,
+    regime_windows: RegimeWindows,
+) -> dg.Output[ModelRef]:
     from pipeline.modnn.config import ModelConfig
     from pipeline.modnn.io import save_bundle
     from pipeline.modnn.registry import log_and_register
     from pipeline.modnn.train import fit, format_progress
 
-    cfg = site.load()
-    clean = site.clean()
-    windows_path = _model_dir(cfg.site.name) / "regime_windows.json"
-    spans = _spans_from_json(windows_path)
+    if regime_windows.clean_sha256 != clean_15min.sha256:
+        raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
+    clean = _load_clean(clean_15min)
     model_cfg = ModelConfig(
-        variant=config.variant, seed=config.seed, epochs=config.epochs,  # type: ignore[arg-type]
-        patience=config.patience, threads=config.threads,
-    )  # fmt: skip
-    result = fit(
-        clean, spans, model_cfg,
-        progress=lambda stats, eta: context.log.info(format_progress(stats, eta, model_cfg.epochs)),
-    )  # fmt: skip
-    bundle_dir = save_bundle(result.bundle, _model_dir(cfg.site.name) / "current")
-    registered = log_and_register(
-        mlflow.client(), result, bundle_dir, model_name=f"{cfg.site.name}-pimodnn",
+        variant=config.variant,  # type: ignore[arg-type]
+        seed=config.seed,
+        epochs=config.epochs,
+        patience=config.patience,
+        threads=config.threads,
+    )
+
+    def progress(stats: Any, eta: float) -> None:
+        context.log.info(format_progress(stats, eta, model_cfg.epochs))
+
+    result = fit(clean, regime_windows.spans, model_cfg, progress=progress)
+    site = regime_windows.site
+    bundle_dir = save_bundle(result.bundle, _model_dir(site) / "current")
+    ref = log_and_register(
+        mlflow.client(),
+        result,
+        bundle_dir,
+        model_name=f"{site}-pimodnn",
         run_name=f"{config.variant}-seed{config.seed}",
-        extra_params={"site": cfg.site.name, "regime_windows": windows_path.read_text()},
-    )  # fmt: skip
-    (bundle_dir / "mlflow.json").write_text(json.dumps(registered, indent=2))
+        extra_params={"site": site, "regime_windows": regime_windows.to_dict()},
+    )
     s = result.summary()
-    return dg.MaterializeResult(
+    return dg.Output(
+        ref,
         metadata={
             **{k: v for k, v in s.items() if isinstance(v, int | float | str | bool)},
-            "mlflow_run_id": registered["run_id"],
-            "registered_model": registered["model_name"],
-            "model_version": registered["version"],
+            "mlflow_run_id": ref.run_id,
+            "registered_model": ref.model_name,
+            "model_version": ref.version,
             "bundle": dg.MetadataValue.path(str(bundle_dir)),
             "loss_curves": dg.MetadataValue.md(
                 plots.markdown_image(_loss_png(result), "loss curves")
             ),
-        }
+        },
     )
 
 
@@ -162,88 +190,131 @@ def _loss_png(result: Any) -> bytes:
     return plots.png_bytes(fig)
 
 
+def _log_report(mlflow: MlflowResource, ref: ModelRef, data: dict[str, Any], out: Path) -> None:
+    client = mlflow.client()
+    with client.start_run(run_id=ref.run_id):
+        client.log_metrics({k: float(data[k]) for k in REPORT_METRICS})
+        client.log_artifacts(str(out), artifact_path="consistency_report")
+
+
+def _embedded_markdown(md_path: Path, pngs: list[Path]) -> str:
+    """The report with its images inlined, so it renders inside the Dagster UI."""
+    md = md_path.read_text()
+    for p in pngs:
+        md = md.replace(f"]({p.name})", f"]({plots.data_uri(p.read_bytes())})")
+    return md
+
+
 @dg.asset(
     group_name="model",
-    deps=["pimodnn_model"],
     kinds={"python", "mlflow"},
-    description="Accuracy (rolling 24 h MAE/RMSE, error by lead) and physical consistency (TRV of the "
-    "-4..+4 kW sweep, sign of dT/du by autograd) on the test span; Markdown + PNG + JSON, logged to MLflow.",
+    description="Accuracy (rolling 24 h MAE/RMSE, error by lead) and physical consistency (TRV of "
+    "the -4..+4 kW sweep, sign of dT/du by autograd) on the test span; Markdown + PNG + JSON, "
+    "logged to MLflow.",
 )
 def consistency_report(
-    context: dg.AssetExecutionContext, site: SiteResource, mlflow: MlflowResource
-) -> dg.MaterializeResult:
+    context: dg.AssetExecutionContext,
+    site: SiteResource,
+    mlflow: MlflowResource,
+    clean_15min: CleanTable,
+    regime_windows: RegimeWindows,
+    pimodnn_model: ModelRef,
+) -> dg.Output[dict[str, Any]]:
     from pipeline.consistency.evaluate import evaluate_full
     from pipeline.consistency.report import build_report
     from pipeline.modnn.io import load_bundle
 
     cfg = site.load()
-    clean = site.clean()
-    model_dir = _model_dir(cfg.site.name)
-    spans = _spans_from_json(model_dir / "regime_windows.json")
-    bundle = load_bundle(model_dir / "current")
-    registered = json.loads((model_dir / "current" / "mlflow.json").read_text())
-    ev = evaluate_full(bundle, clean, spans, cfg.model.load_levels_kw)
-    out_dir = model_dir / "report"
-    study_json = paths.state_dir() / "study" / cfg.site.name / "report" / "study.json"
-    study_ri = json.loads(study_json.read_text())["ri"] if study_json.exists() else None
-    extra = {"constrained": bundle.config.constrained, "model_version": registered["version"],
-             "mlflow_run_id": registered["run_id"]}  # fmt: skip
+    clean = _load_clean(clean_15min)
+    bundle = load_bundle(pimodnn_model.bundle_dir)
+    ev = evaluate_full(bundle, clean, regime_windows.spans, cfg.model.load_levels_kw)
+    out_dir = _model_dir(regime_windows.site) / "report"
+    extra = {
+        "constrained": bundle.config.constrained,
+        "model_version": pimodnn_model.version,
+        "mlflow_run_id": pimodnn_model.run_id,
+        "regime": regime_windows.regime,
+    }
     data, md_path, pngs = build_report(
-        ev, out_dir, mae_threshold_c=cfg.model.mae_threshold_c, study_ri=study_ri, extra=extra
+        ev, out_dir, mae_threshold_c=cfg.model.mae_threshold_c, extra=extra
     )
-    client = mlflow.client()
-    with client.start_run(run_id=registered["run_id"]):
-        client.log_metrics({k: float(v) for k, v in data.items()
-                            if k in ("mae_c", "rmse_c", "trv_ch", "trv_plus_ch", "trv_minus_ch",
-                                     "wrong_sign_fraction")})  # fmt: skip
-        client.log_artifacts(str(out_dir), artifact_path="consistency_report")
-    md = md_path.read_text()
-    for p in pngs:  # embed the images so the report renders inside the Dagster UI
-        md = md.replace(f"]({p.name})", f"]({plots.data_uri(p.read_bytes())})")
-    context.log.info(f"MAE {data['mae_c']:.3f} °C, TRV {data['trv_ch']:.4g} °C·h, "
-                     f"wrong sign {data['wrong_sign_fraction']:.3%}")  # fmt: skip
-    return dg.MaterializeResult(
+    _log_report(mlflow, pimodnn_model, data, out_dir)
+    context.log.info(
+        f"MAE {data['mae_c']:.3f} °C, TRV {data['trv_ch']:.4g} °C·h, "
+        f"wrong sign {data['wrong_sign_fraction']:.3%}"
+    )
+    return dg.Output(
+        data,
         metadata={
-            "mae_c": float(data["mae_c"]),
-            "rmse_c": float(data["rmse_c"]),
+            **{k: float(data[k]) for k in REPORT_METRICS},
             "mae_by_lead_c": dg.MetadataValue.json(data["mae_by_lead_c"]),
-            "trv_ch": float(data["trv_ch"]),
-            "trv_plus_ch": float(data["trv_plus_ch"]),
-            "trv_minus_ch": float(data["trv_minus_ch"]),
-            "wrong_sign_fraction": float(data["wrong_sign_fraction"]),
             "n_test_windows": int(data["n_test_windows"]),
             "constrained": bool(data["constrained"]),
             "mae_threshold_c": cfg.model.mae_threshold_c,
-            "report": dg.MetadataValue.md(md),
+            "report": dg.MetadataValue.md(_embedded_markdown(md_path, pngs)),
             "report_json": dg.MetadataValue.path(str(out_dir / "report.json")),
-        }
+        },
     )
 
 
-def _report_json(site: SiteResource) -> dict[str, Any]:
-    return json.loads((_model_dir(site.load().site.name) / "report" / "report.json").read_text())
+@dg.asset(
+    group_name="model",
+    kinds={"python"},
+    description="The paper's four-step guideline (Figure 15) as a verdict: accurate enough, "
+    "physically consistent, which prior to add (from the prior-value study's rule importance), "
+    "and whether the agent generalises (pending until the control group exists).",
+)
+def model_guideline(
+    context: dg.AssetExecutionContext,
+    consistency_report: dict[str, Any],
+    prior_value_study: dict[str, Any],
+) -> dg.Output[list[dict[str, str]]]:
+    from pipeline.consistency.guideline import guideline, guideline_markdown
+
+    steps = guideline(
+        consistency_report, consistency_report["mae_threshold_c"], prior_value_study.get("ri")
+    )
+    for s in steps:
+        context.log.info(f"{s['step']}: {s['status']} ({s['why']})")
+    return dg.Output(
+        steps,
+        metadata={
+            "verdict": dg.MetadataValue.md(guideline_markdown(steps)),
+            **{s["step"]: s["status"] for s in steps},
+        },
+    )
 
 
-@dg.asset_check(asset=consistency_report, blocking=True,
-                description="Constrained variants: no temperature response violation at any level pair.")  # fmt: skip
-def trv_is_zero(site: SiteResource) -> dg.AssetCheckResult:
-    r = _report_json(site)
-    ok = (not r["constrained"]) or r["trv_ch"] == 0
+def _constrained(report: dict[str, Any]) -> bool:
+    return bool(report["constrained"])
+
+
+@dg.asset_check(
+    asset=consistency_report,
+    blocking=True,
+    description="Constrained variants: no temperature response violation at any level pair.",
+)
+def trv_is_zero(consistency_report: dict[str, Any]) -> dg.AssetCheckResult:
+    r = consistency_report
+    ok = (not _constrained(r)) or r["trv_ch"] == 0
     return dg.AssetCheckResult(
-        passed=bool(ok), metadata={"trv_ch": float(r["trv_ch"]), "constrained": r["constrained"]}
+        passed=bool(ok), metadata={"trv_ch": float(r["trv_ch"]), "constrained": _constrained(r)}
     )
 
 
-@dg.asset_check(asset=consistency_report, blocking=True,
-                description="Constrained variants: dT[t]/du[s] >= 0 for every s <= t over the test windows.")  # fmt: skip
-def dtdu_sign_is_right(site: SiteResource) -> dg.AssetCheckResult:
-    r = _report_json(site)
-    ok = (not r["constrained"]) or r["wrong_sign_fraction"] == 0
+@dg.asset_check(
+    asset=consistency_report,
+    blocking=True,
+    description="Constrained variants: dT[t]/du[s] >= 0 for every s <= t over the test windows.",
+)
+def dtdu_sign_is_right(consistency_report: dict[str, Any]) -> dg.AssetCheckResult:
+    r = consistency_report
+    ok = (not _constrained(r)) or r["wrong_sign_fraction"] == 0
     return dg.AssetCheckResult(
         passed=bool(ok),
         metadata={
             "wrong_sign_fraction": float(r["wrong_sign_fraction"]),
-            "constrained": r["constrained"],
+            "constrained": _constrained(r),
         },
     )
 
@@ -253,8 +324,8 @@ def dtdu_sign_is_right(site: SiteResource) -> dg.AssetCheckResult:
     blocking=True,
     description="Rolling 24 h MAE under the site's threshold.",
 )
-def mae_under_threshold(site: SiteResource) -> dg.AssetCheckResult:
-    r = _report_json(site)
+def mae_under_threshold(consistency_report: dict[str, Any]) -> dg.AssetCheckResult:
+    r = consistency_report
     return dg.AssetCheckResult(
         passed=bool(r["mae_c"] <= r["mae_threshold_c"]),
         metadata={"mae_c": float(r["mae_c"]), "threshold_c": float(r["mae_threshold_c"])},

@@ -1,4 +1,5 @@
-"""Resources shared by the assets: the DuckDB warehouse and the MLflow tracking/registry store."""
+"""Resources shared by the assets: the DuckDB warehouse, the MLflow tracking/registry store,
+the site file and the IO manager that hands values from asset to asset."""
 
 from typing import Any
 
@@ -6,6 +7,8 @@ import dagster as dg
 from dagster_duckdb import DuckDBResource
 
 from pipeline import paths
+from pipeline.defs.io_manager import JsonIOManager
+from pipeline.defs.site_resource import SiteResource
 
 
 class MlflowResource(dg.ConfigurableResource):
@@ -28,4 +31,9 @@ def duckdb_resource() -> DuckDBResource:
 
 
 def resources() -> dict[str, Any]:
-    return {"duckdb": duckdb_resource(), "mlflow": MlflowResource()}
+    return {
+        "duckdb": duckdb_resource(),
+        "mlflow": MlflowResource(),
+        "site": SiteResource(),
+        "io_manager": JsonIOManager(),
+    }

@@ -3,9 +3,8 @@
 import os
 
 import dagster as dg
-import pandas as pd
 
-from pipeline.paths import PROJECT_ROOT, clean_parquet_path
+from pipeline.paths import PROJECT_ROOT
 from pipeline.site.config import SiteConfig, load_site
 
 DEFAULT_SITE_FILE = PROJECT_ROOT / "sites" / "virtual_office.toml"
@@ -18,10 +17,3 @@ class SiteResource(dg.ConfigurableResource):
 
     def load(self) -> SiteConfig:
         return load_site(self.site_file)
-
-    def clean(self) -> pd.DataFrame:
-        """The site's clean_15min parquet; a clear failure when it was not built yet."""
-        parquet = clean_parquet_path(self.load().site.name)
-        if not parquet.exists():
-            raise dg.Failure(f"no clean data at {parquet}: materialise clean_15min first")
-        return pd.read_parquet(parquet)

@@ -33,8 +33,8 @@ class VirtualSiteConfig(dg.Config):
 def virtual_site_trends(
     context: dg.AssetExecutionContext, config: VirtualSiteConfig, site: SiteResource
 ) -> dg.MaterializeResult:
-    from pipeline.site.virtual.report import png_markdown, report_markdown, zone_temperature_png
-    from pipeline.site.virtual.simulate import DEFAULT_REGIME_CHANGE, simulate_site
+    from pipeline.virtual_site.report import png_markdown, report_markdown, zone_temperature_png
+    from pipeline.virtual_site.simulate import DEFAULT_REGIME_CHANGE, simulate_site
 
     cfg = site.load()
     if cfg.site.name != VIRTUAL_SITE_NAME:

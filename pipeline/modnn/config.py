@@ -16,10 +16,26 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
-Variant = Literal["pimodnn", "modnn_c", "modnn_l", "modnn_lc", "lstm"]
-VARIANTS: tuple[str, ...] = ("pimodnn", "modnn_c", "modnn_l", "modnn_lc", "lstm")
+from pipeline.constants import STEPS_PER_DAY
+
+# The variants in the order the priors are added (the study's order); the one definition of
+# which variant carries which prior (paper §2.2.4). Everything else derives from these.
+Variant = Literal["lstm", "modnn_lc", "modnn_l", "modnn_c", "pimodnn"]
+VARIANTS: tuple[str, ...] = get_args(Variant)
+STRUCTURE, LOSS, CONSTRAINT = "structure", "loss", "constraint"
+PRIORS = (STRUCTURE, LOSS, CONSTRAINT)
+VARIANT_PRIORS: dict[str, frozenset[str]] = {
+    "lstm": frozenset(),
+    "modnn_lc": frozenset({STRUCTURE}),
+    "modnn_l": frozenset({STRUCTURE, CONSTRAINT}),  # no physics loss
+    "modnn_c": frozenset({STRUCTURE, LOSS}),  # no constraint
+    "pimodnn": frozenset({STRUCTURE, LOSS, CONSTRAINT}),
+}
+CONSTRAINED_VARIANTS: tuple[str, ...] = tuple(
+    v for v in VARIANTS if CONSTRAINT in VARIANT_PRIORS[v]
+)
 
 
 @dataclass(frozen=True)
@@ -32,8 +48,8 @@ class ModelConfig:
     fb_hidden: int = 3
     fe_hidden: int = 16
     lstm_hidden: int = 24  # the plain LSTM baseline
-    encoder_len: int = 96
-    decoder_len: int = 96
+    encoder_len: int = STEPS_PER_DAY
+    decoder_len: int = STEPS_PER_DAY
     # A second, slow state (thermal mass) coupled to the zone air; keeps the sign guarantee.
     thermal_mass: bool = True
     # Whether the GRU also sees outdoor temperature (it always acts through the conductance).
@@ -72,16 +88,16 @@ class ModelConfig:
     @property
     def structure(self) -> bool:
         """Modular physics structure (f_A, f_B, f_E time stepper) instead of a black box."""
-        return self.variant != "lstm"
+        return STRUCTURE in VARIANT_PRIORS[self.variant]
 
     @property
     def physics_loss(self) -> bool:
-        return self.variant in ("pimodnn", "modnn_c")
+        return LOSS in VARIANT_PRIORS[self.variant]
 
     @property
     def constrained(self) -> bool:
         """Hard monotonicity constraint dT/du >= 0, by construction."""
-        return self.variant in ("pimodnn", "modnn_l")
+        return CONSTRAINT in VARIANT_PRIORS[self.variant]
 
     @property
     def window_len(self) -> int:

@@ -16,7 +16,7 @@ from torch import Tensor, nn
 from pipeline.modnn.config import ModelConfig
 from pipeline.modnn.model import build_model
 from pipeline.modnn.train import ModelBundle
-from pipeline.modnn.windows import FEATURES, T_OUT, Scaler, U, X
+from pipeline.modnn.windows import FEATURES, OCC, SOLAR, T_OUT, Scaler, U, X
 
 WEIGHTS, META = "model_state.pt", "model.json"
 
@@ -59,7 +59,7 @@ class ZoneModel(nn.Module):
         shift = torch.zeros(len(FEATURES))
         for col in (X, T_OUT):
             scale[col], shift[col] = 1.0 / sc.temp_std, -sc.temp_mean / sc.temp_std
-        scale[U], scale[3], scale[4] = (
+        scale[U], scale[SOLAR], scale[OCC] = (
             1.0 / sc.load_scale_w,
             1.0 / sc.solar_scale,
             1.0 / sc.occ_scale,
@@ -77,5 +77,5 @@ class ZoneModel(nn.Module):
         """A plausible input batch (22 degC zone, 2 kW cooling), e.g. for an MLflow signature."""
         w = torch.zeros(n, self.window_len, len(FEATURES))
         w[..., X], w[..., U], w[..., T_OUT] = 22.0, -2000.0, 25.0
-        w[..., 6] = 1.0  # tod_cos
+        w[..., FEATURES.index("tod_cos")] = 1.0  # midnight
         return w

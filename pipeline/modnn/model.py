@@ -86,8 +86,7 @@ class ScalarNet(nn.Module):
     def forward(self, z: Tensor) -> Tensor:
         w1, w2 = self.weights()
         if self.zero_at_zero:  # f_B(0) = 0: no load, no heat
-            zero = w1[0] * 0.0 if self.linear else (torch.tanh(self.b1) * w2).sum()
-            return self.map(z, w1, w2, self.b1, -zero)
+            return self.map_zero_at_zero(z, w1, w2)
         return self.map(z, w1, w2, self.b1, self.b2)
 
     def map(self, z: Tensor, w1: Tensor, w2: Tensor, b1: Tensor, b2: Tensor) -> Tensor:
@@ -95,6 +94,15 @@ class ScalarNet(nn.Module):
         if self.linear:
             return z * w1[0] + b2
         return torch.tanh(torch.addcmul(b1, z.unsqueeze(-1), w1)) @ w2 + b2
+
+    def map_zero_at_zero(self, z: Tensor, w1: Tensor, w2: Tensor) -> Tensor:
+        """(tanh(w1 z + b1) - tanh(b1)) @ w2: each hidden unit is exactly 0 at z = 0 (the same
+        b1 goes through the same tanh), so 0 W gives exactly 0 heat whatever order the CPU's
+        kernels sum in. Subtracting a separately summed constant would leave rounding noise."""
+        if self.linear:
+            return z * w1[0]
+        hidden = torch.tanh(torch.addcmul(self.b1, z.unsqueeze(-1), w1)) - torch.tanh(self.b1)
+        return hidden @ w2
 
 
 class PIModNN(nn.Module):

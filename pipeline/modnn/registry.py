@@ -10,7 +10,16 @@ from typing import Any
 import torch
 
 from pipeline.modnn.io import ZoneModel
+from pipeline.modnn.model_ref import ModelRef
 from pipeline.modnn.train import FitResult
+
+SUMMARY_METRICS = (
+    "epochs",
+    "best_epoch",
+    "train_seconds",
+    "seconds_per_epoch",
+    "train_windows_per_second",
+)
 
 
 def log_and_register(
@@ -20,7 +29,7 @@ def log_and_register(
     model_name: str,
     run_name: str,
     extra_params: dict[str, Any] | None = None,
-) -> dict[str, Any]:
+) -> ModelRef:
     """Log `result` in a new run of the active experiment and register a version of `model_name`."""
     from mlflow.models import infer_signature
 
@@ -34,14 +43,11 @@ def log_and_register(
         params = {**cfg.to_dict(), **(extra_params or {})}
         mlflow.log_params({k: str(v)[:6000] for k, v in params.items()})
         for e in result.history:
-            mlflow.log_metrics(
-                {"train_loss": e.train_loss, "val_loss": e.val_loss, "val_mae_c": e.val_mae_c,
-                 "epoch_seconds": e.seconds},
-                step=e.epoch,
-            )  # fmt: skip
+            epoch_metrics = {"train_loss": e.train_loss, "val_loss": e.val_loss}
+            epoch_metrics |= {"val_mae_c": e.val_mae_c, "epoch_seconds": e.seconds}
+            mlflow.log_metrics(epoch_metrics, step=e.epoch)
         s = result.summary()
-        mlflow.log_metrics({k: float(s[k]) for k in ("epochs", "best_epoch", "train_seconds",
-                                                     "seconds_per_epoch", "train_windows_per_second")})  # fmt: skip
+        mlflow.log_metrics({k: float(s[k]) for k in SUMMARY_METRICS})
         best = (
             next(e for e in result.history if e.epoch == result.best_epoch)
             if result.best_epoch
@@ -63,5 +69,12 @@ def log_and_register(
     client = mlflow.MlflowClient()
     client.set_model_version_tag(model_name, version, "variant", cfg.variant)
     client.set_model_version_tag(model_name, version, "constrained", str(cfg.constrained))
-    return {"run_id": run.info.run_id, "model_name": model_name, "version": version,
-            "model_uri": info.model_uri}  # fmt: skip
+    return ModelRef(
+        run_id=run.info.run_id,
+        model_name=model_name,
+        version=version,
+        model_uri=info.model_uri,
+        bundle_dir=str(bundle_dir),
+        variant=cfg.variant,
+        constrained=cfg.constrained,
+    )

@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-STEP = pd.Timedelta(minutes=15)
-STEPS_PER_DAY = 96
+from pipeline.constants import STEP_MINUTES, STEPS_PER_DAY
+
+STEP = pd.Timedelta(minutes=STEP_MINUTES)
 # Feature order of the window tensors: x (zone temp), u (HVAC load), then disturbances w.
 FEATURES: tuple[str, ...] = (
     "zone_temp_c",
@@ -32,8 +33,15 @@ FEATURES: tuple[str, ...] = (
     "tod_sin",
     "tod_cos",
 )
-X, U, T_OUT = 0, 1, 2  # column indices in the window tensors
-W_SLICE = slice(2, len(FEATURES))  # disturbances: outdoor temp, solar, occupancy, time of day
+# column indices in the window tensors, derived from FEATURES so they cannot drift apart
+X, U, T_OUT, SOLAR, OCC = (
+    FEATURES.index(c)
+    for c in ("zone_temp_c", "hvac_load_w", "outdoor_temp_c", "solar_w_m2", "occupancy")
+)
+W_SLICE = slice(T_OUT, len(FEATURES))  # disturbances: outdoor temp, solar, occupancy, time of day
+
+
+SPAN_NAMES = ("train", "val", "test")
 
 
 @dataclass(frozen=True)
@@ -50,6 +58,20 @@ class Span:
     def n_rows(self) -> int:
         return self.stop - self.start
 
+    @property
+    def days(self) -> float:
+        return self.n_rows / STEPS_PER_DAY
+
+    @classmethod
+    def from_dict(cls, name: str, d: dict[str, Any]) -> Span:
+        return cls(
+            name,
+            int(d["start"]),
+            int(d["stop"]),
+            pd.Timestamp(d["start_ts"]),
+            pd.Timestamp(d["stop_ts"]),
+        )
+
 
 @dataclass(frozen=True)
 class Spans:
@@ -65,21 +87,56 @@ class Spans:
                 "start_ts": s.start_ts.isoformat(),
                 "stop_ts": s.stop_ts.isoformat(),
             }
-            for s in (self.train, self.val, self.test)
+            for s in self.all()
         }
+
+    def all(self) -> tuple[Span, Span, Span]:
+        return (self.train, self.val, self.test)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Spans:
-        return cls(*[Span(n, int(d[n]["start"]), int(d[n]["stop"]), pd.Timestamp(d[n]["start_ts"]),
-                          pd.Timestamp(d[n]["stop_ts"])) for n in ("train", "val", "test")])  # fmt: skip
+        return cls(*[Span.from_dict(n, d[n]) for n in SPAN_NAMES])
+
+
+@dataclass(frozen=True)
+class RegimeWindows:
+    """What `regime_windows` hands to the model chain: the spans of one regime of one clean
+    table (pinned by its hash), with the window counts and the days asked for."""
+
+    site: str
+    regime: str
+    spans: Spans
+    windows: dict[str, int]
+    days: dict[str, float]
+    clean_sha256: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "site": self.site,
+            "regime": self.regime,
+            "spans": self.spans.to_dict(),
+            "windows": self.windows,
+            "days": self.days,
+            "clean_sha256": self.clean_sha256,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RegimeWindows:
+        return cls(
+            site=d["site"],
+            regime=d["regime"],
+            spans=Spans.from_dict(d["spans"]),
+            windows={k: int(v) for k, v in d["windows"].items()},
+            days={k: float(v) for k, v in d["days"].items()},
+            clean_sha256=d["clean_sha256"],
+        )
 
 
 def spans_from_edges(ts: pd.DatetimeIndex, edges: list[pd.Timestamp]) -> Spans:
     """Train/val/test spans between four time edges [t0, t1, t2, t3] of a sorted index."""
     idx = [int(ts.searchsorted(e)) for e in edges]  # unit-safe (parquet may hold µs)
-    names = ("train", "val", "test")
     return Spans(
-        *[Span(n, idx[i], idx[i + 1], edges[i], edges[i + 1]) for i, n in enumerate(names)]
+        *[Span(n, idx[i], idx[i + 1], edges[i], edges[i + 1]) for i, n in enumerate(SPAN_NAMES)]
     )
 
 
@@ -113,8 +170,8 @@ class Scaler:
         a[:, X] = (a[:, X] - self.temp_mean) / self.temp_std
         a[:, T_OUT] = (a[:, T_OUT] - self.temp_mean) / self.temp_std
         a[:, U] = a[:, U] / self.load_scale_w
-        a[:, 3] = a[:, 3] / self.solar_scale
-        a[:, 4] = a[:, 4] / self.occ_scale
+        a[:, SOLAR] = a[:, SOLAR] / self.solar_scale
+        a[:, OCC] = a[:, OCC] / self.occ_scale
         return a.astype(np.float32)
 
     def temp_to_c(self, x: Any) -> Any:
@@ -191,7 +248,10 @@ def split_spans(
 
 
 def window_starts(
-    clean_df: pd.DataFrame, span: Span, encoder_len: int = 96, decoder_len: int = 96
+    clean_df: pd.DataFrame,
+    span: Span,
+    encoder_len: int = STEPS_PER_DAY,
+    decoder_len: int = STEPS_PER_DAY,
 ) -> np.ndarray:
     """First rows of every valid window whose horizon lies inside `span` (every start step)."""
     seg = segment_ids(clean_df)
@@ -223,7 +283,7 @@ def prepare(
     """Window tensors and their start rows for train/val/test, in model units."""
     feats = scaler.transform(clean_df)
     out = {}
-    for span in (spans.train, spans.val, spans.test):
+    for span in spans.all():
         starts = window_starts(clean_df, span, encoder_len, decoder_len)
         out[span.name] = (make_windows(feats, starts, encoder_len + decoder_len), starts)
     return out

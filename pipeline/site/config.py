@@ -15,7 +15,8 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from pipeline.trends.units import ROLE_QUANTITY, UNIT_QUANTITY, default_range
+from pipeline.constants import TRV_LEVELS_KW
+from pipeline.site.units import ROLE_QUANTITY, UNIT_QUANTITY, default_range
 
 REQUIRED_ROLES = ("zone_temp", "outdoor_temp", "solar", "occupancy")
 # The HVAC load is either logged directly or derived from the air side (DESIGN.md).
@@ -103,7 +104,7 @@ class Actuators(_Strict):
 
 class ModelSettings(_Strict):
     mae_threshold_c: float = 0.5  # gate of the consistency report
-    load_levels_kw: tuple[float, ...] = (-4.0, -2.0, 0.0, 2.0, 4.0)  # TRV sweep
+    load_levels_kw: tuple[float, ...] = TRV_LEVELS_KW  # TRV sweep
 
 
 class Cleaning(_Strict):
@@ -121,7 +122,7 @@ class StudySettings(_Strict):
     val_days: int = 7
     test_days: int = 15
     seeds: int = 1
-    variants: tuple[str, ...] = ("lstm", "modnn_lc", "modnn_l", "modnn_c", "pimodnn")
+    variants: tuple[str, ...] = ()  # empty: all five (modnn/config.py VARIANTS)
     epochs: int | None = 40  # cap per run; None: early stopping only
     workers: int = 2
 

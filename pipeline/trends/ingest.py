@@ -11,7 +11,6 @@ clean_15min: trends_15min plus local time of day and regime, in DuckDB and as pa
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 from collections import Counter
 from collections.abc import Iterable
@@ -25,9 +24,10 @@ import pandas as pd
 
 from pipeline import paths, sqlmodels
 from pipeline.site.config import SiteConfig
+from pipeline.site.units import ROLES, default_kind
 from pipeline.trends import regimes
+from pipeline.trends.clean_table import file_sha256
 from pipeline.trends.read import ParsedFile, read_trend_file
-from pipeline.trends.units import ROLES, default_kind
 
 SCHEMA = """
 create table if not exists raw_files (
@@ -46,10 +46,21 @@ create table if not exists site_points (
 """
 
 CLEAN_COLUMNS = [
-    "ts_utc", "zone_temp_c", "outdoor_temp_c", "solar_w_m2", "occupancy", "hvac_load_w",
-    "supply_airflow_m3s", "outdoor_airflow_m3s", "supply_temp_c", "mixed_temp_c",
-    "tod_sin", "tod_cos", "regime", "gap_flag",
-]  # fmt: skip
+    "ts_utc",
+    "zone_temp_c",
+    "outdoor_temp_c",
+    "solar_w_m2",
+    "occupancy",
+    "hvac_load_w",
+    "supply_airflow_m3s",
+    "outdoor_airflow_m3s",
+    "supply_temp_c",
+    "mixed_temp_c",
+    "tod_sin",
+    "tod_cos",
+    "regime",
+    "gap_flag",
+]
 
 
 @dataclass
@@ -108,14 +119,6 @@ def ensure_schema(con: Any) -> None:
     con.execute(SCHEMA)
 
 
-def sha256_of(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def write_site_points(con: Any, site: SiteConfig) -> None:
     rows = [
         (
@@ -150,7 +153,7 @@ def ingest_files(con: Any, site: SiteConfig, files: Iterable[str | Path]) -> Ing
     seen: set[str] = set()
     for f in files:
         path = Path(f)
-        digest = sha256_of(path) if path.exists() else ""
+        digest = file_sha256(path) if path.exists() else ""
         known = (
             digest in seen
             or con.execute(
@@ -195,9 +198,17 @@ def ingest_files(con: Any, site: SiteConfig, files: Iterable[str | Path]) -> Ing
             con.execute("insert into quarantine select * from new_quarantine")
             con.execute(
                 "insert into raw_files values (?, ?, ?, ?, ?, now(), ?, ?, ?)",
-                [name, digest, str(path.resolve()), str(archived), seq, pf.rows_in, pf.rows_kept,
-                 pf.rows_quarantined],
-            )  # fmt: skip
+                [
+                    name,
+                    digest,
+                    str(path.resolve()),
+                    str(archived),
+                    seq,
+                    pf.rows_in,
+                    pf.rows_kept,
+                    pf.rows_quarantined,
+                ],
+            )
             con.execute("commit")
         except Exception:
             con.execute("rollback")

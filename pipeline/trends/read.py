@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 
 from pipeline.site.config import SiteConfig
+from pipeline.site.units import to_si
 from pipeline.trends.timestamps import parse_timestamps
-from pipeline.trends.units import to_si
 
 # a sample this far past "now" is a clock error, not a reading
 FUTURE_TOLERANCE = pd.Timedelta(hours=1)

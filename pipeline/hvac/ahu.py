@@ -1,0 +1,117 @@
+"""The AHU-VAV air side: mixed-air balance, coil load and the load the zone receives.
+
+Sign convention: loads are + for heating, - for cooling (DESIGN.md's u).
+    T_mix     = (Q_out/Q_sup) T_out + (1 - Q_out/Q_sup) T_zone
+    coil load = rho c_p Q_sup (T_sup - T_mix)
+    zone load = rho c_p Q_sup (T_sup - T_zone)
+so  coil load = zone load - rho c_p Q_out (T_out - T_zone): the coil pays for the zone and
+for conditioning the outdoor air.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from pipeline.constants import RHO_CP
+from pipeline.site.config import Actuators
+
+
+@dataclass(frozen=True)
+class AhuAction:
+    """One step's AHU setpoints: supply and outdoor airflow [m3/s], supply temperature [degC]."""
+
+    supply_airflow_m3s: float
+    outdoor_airflow_m3s: float
+    supply_temp_c: float
+
+
+@dataclass(frozen=True)
+class AhuState:
+    """The air side resulting from an action at given zone and outdoor temperatures."""
+
+    mixed_temp_c: float
+    coil_load_w: float
+    zone_load_w: float
+
+
+def outdoor_fraction(supply_airflow_m3s: ArrayLike, outdoor_airflow_m3s: ArrayLike) -> np.ndarray:
+    """Q_out / Q_sup held to [0, 1]; 0 with the fan off. Scalars or arrays."""
+    q_sup = np.asarray(supply_airflow_m3s, dtype=float)
+    q_out = np.asarray(outdoor_airflow_m3s, dtype=float)
+    safe = np.where(q_sup > 0.0, q_sup, 1.0)
+    return np.where(q_sup > 0.0, np.clip(q_out / safe, 0.0, 1.0), 0.0)
+
+
+def mixed_temp_c(
+    supply_airflow_m3s: ArrayLike,
+    outdoor_airflow_m3s: ArrayLike,
+    zone_temp_c: ArrayLike,
+    outdoor_temp_c: ArrayLike,
+) -> np.ndarray:
+    f = outdoor_fraction(supply_airflow_m3s, outdoor_airflow_m3s)
+    return f * np.asarray(outdoor_temp_c, dtype=float) + (1.0 - f) * np.asarray(zone_temp_c)
+
+
+def supply_load_w(
+    supply_airflow_m3s: ArrayLike, supply_temp_c: ArrayLike, from_temp_c: ArrayLike
+) -> np.ndarray:
+    """rho c_p Q_sup (T_sup - T_from): the coil load with T_from = T_mix, the zone load with
+    T_from = T_zone. Scalars or arrays."""
+    q = np.asarray(supply_airflow_m3s, dtype=float)
+    return RHO_CP * q * (np.asarray(supply_temp_c, dtype=float) - np.asarray(from_temp_c))
+
+
+def mixed_air_temp(action: AhuAction, zone_temp_c: float, outdoor_temp_c: float) -> float:
+    return float(
+        mixed_temp_c(
+            action.supply_airflow_m3s, action.outdoor_airflow_m3s, zone_temp_c, outdoor_temp_c
+        )
+    )
+
+
+def coil_load_w(action: AhuAction, mixed_temp_c: float) -> float:
+    return float(supply_load_w(action.supply_airflow_m3s, action.supply_temp_c, mixed_temp_c))
+
+
+def zone_load_w(action: AhuAction, zone_temp_c: float) -> float:
+    return float(supply_load_w(action.supply_airflow_m3s, action.supply_temp_c, zone_temp_c))
+
+
+def air_side(action: AhuAction, zone_temp_c: float, outdoor_temp_c: float) -> AhuState:
+    t_mix = mixed_air_temp(action, zone_temp_c, outdoor_temp_c)
+    return AhuState(
+        mixed_temp_c=t_mix,
+        coil_load_w=coil_load_w(action, t_mix),
+        zone_load_w=zone_load_w(action, zone_temp_c),
+    )
+
+
+def clip_action(action: AhuAction, limits: Actuators, occupied: bool) -> AhuAction:
+    """Hold an action inside the equipment bounds (paper Table 2) and Q_out <= Q_sup."""
+    q_min = limits.supply_airflow_min_occupied_m3s if occupied else 0.0
+    q_sup = min(max(action.supply_airflow_m3s, q_min), limits.supply_airflow_max_m3s)
+    q_out = min(max(action.outdoor_airflow_m3s, 0.0), q_sup)
+    t_sup = min(max(action.supply_temp_c, limits.supply_temp_min_c), limits.supply_temp_max_c)
+    return AhuAction(q_sup, q_out, t_sup)
+
+
+@dataclass(frozen=True)
+class SiteObservation:
+    """What a controller of the virtual site sees at the start of a step (BMS-like points)."""
+
+    local_time: dt.datetime  # wall clock of the site, tz-aware
+    zone_temp_c: float
+    outdoor_temp_c: float
+    solar_w_m2: float
+    occupancy: int
+
+
+class Controller(Protocol):
+    """Anything that maps an observation to the next step's AHU action."""
+
+    def act(self, obs: SiteObservation) -> AhuAction: ...

@@ -1,0 +1,125 @@
+"""The operating report of a simulated span: comfort, coil energy and peak load.
+
+Computed from the simulator's ground truth (15-minute rows from `run_closed_loop`), for the
+whole span and per calendar month (local time).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.constants import STEP_HOURS, STEPS_PER_DAY
+
+
+def _summary(df: pd.DataFrame) -> dict[str, Any]:
+    t = df["zone_temp_c"].to_numpy()
+    low, high = df["low_c"].to_numpy(), df["high_c"].to_numpy()
+    violation = np.maximum(low - t, 0.0) + np.maximum(t - high, 0.0)  # degC outside bounds
+    occupied = df["occupied"].to_numpy(dtype=bool)
+    coil = df["coil_load_w"].to_numpy()
+    days = len(df) * STEP_HOURS / 24.0
+    heating_kwh = float(np.clip(coil, 0, None).sum() * STEP_HOURS / 1000.0)
+    cooling_kwh = float(-np.clip(coil, None, 0).sum() * STEP_HOURS / 1000.0)
+    fan_hours = float((df["supply_airflow_m3s"].to_numpy() > 0).sum() * STEP_HOURS)
+    return {
+        "days": round(days, 2),
+        "comfort_violation_ch_per_day": round(float(violation.sum() * STEP_HOURS / days), 4),
+        "comfort_violation_occupied_ch_per_day": round(
+            float(violation[occupied].sum() * STEP_HOURS / days), 4
+        ),
+        "within_bounds_pct": round(float((violation <= 0.0).mean() * 100.0), 2),
+        "within_bounds_occupied_pct": round(
+            float((violation[occupied] <= 0.0).mean() * 100.0) if occupied.any() else 100.0, 2
+        ),
+        "max_violation_c": round(float(violation.max()), 3),
+        "coil_energy_kwh": round(heating_kwh + cooling_kwh, 2),
+        "coil_heating_kwh": round(heating_kwh, 2),
+        "coil_cooling_kwh": round(cooling_kwh, 2),
+        "peak_coil_load_kw": round(float(np.abs(coil).max() / 1000.0), 3),
+        "fan_hours": round(fan_hours, 1),
+        "mean_zone_temp_c": round(float(t.mean()), 2),
+        "mean_outdoor_temp_c": round(float(df["outdoor_temp_c"].mean()), 2),
+    }
+
+
+def site_report(truth: pd.DataFrame) -> dict[str, Any]:
+    """Whole-span figures plus one entry per calendar month (local time)."""
+    report = _summary(truth)
+    month = truth["local_time"].map(lambda t: f"{t.year:04d}-{t.month:02d}")
+    report["months"] = [
+        {"month": m, **_summary(part)} for m, part in truth.groupby(month.to_numpy(), sort=True)
+    ]
+    return report
+
+
+def report_markdown(report: dict[str, Any]) -> str:
+    keys = [
+        ("comfort_violation_ch_per_day", "comfort violation [degC h/day]"),
+        ("within_bounds_pct", "time within bounds [%]"),
+        ("coil_energy_kwh", "coil energy [kWh]"),
+        ("coil_heating_kwh", "  heating [kWh]"),
+        ("coil_cooling_kwh", "  cooling [kWh]"),
+        ("peak_coil_load_kw", "peak coil load [kW]"),
+    ]
+    head = "| month | days | " + " | ".join(label for _, label in keys) + " |"
+    rule = "|" + "---|" * (len(keys) + 2)
+    rows = [
+        f"| {m['month']} | {m['days']:g} | " + " | ".join(f"{m[k]:g}" for k, _ in keys) + " |"
+        for m in report["months"]
+    ]
+    total = f"| **all** | {report['days']:g} | " + " | ".join(f"**{report[k]:g}**" for k, _ in keys)
+    return "\n".join([head, rule, *rows, total + " |"])
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """Plain-text report for the terminal."""
+    lines = [
+        f"span: {report['days']:g} days",
+        f"comfort violation: {report['comfort_violation_ch_per_day']:.3f} degC*h/day "
+        f"(occupied {report['comfort_violation_occupied_ch_per_day']:.3f})",
+        f"time within comfort bounds: {report['within_bounds_pct']:.1f} % "
+        f"(occupied {report['within_bounds_occupied_pct']:.1f} %)",
+        f"coil energy: {report['coil_energy_kwh']:.1f} kWh "
+        f"(heating {report['coil_heating_kwh']:.1f}, cooling {report['coil_cooling_kwh']:.1f})",
+        f"peak coil load: {report['peak_coil_load_kw']:.2f} kW",
+        "per month:",
+    ]
+    for m in report["months"]:
+        lines.append(
+            f"  {m['month']}: {m['comfort_violation_ch_per_day']:.3f} degC*h/day, "
+            f"{m['within_bounds_pct']:.1f} % within, {m['coil_energy_kwh']:.1f} kWh, "
+            f"peak {m['peak_coil_load_kw']:.2f} kW"
+        )
+    return "\n".join(lines)
+
+
+def zone_temperature_png(truth: pd.DataFrame, max_days: int = 14) -> bytes:
+    """PNG of zone temperature against its bounds over the last `max_days` days."""
+    from pipeline.plots import pyplot
+
+    plt = pyplot()
+
+    part = truth.tail(max_days * STEPS_PER_DAY)
+    x = pd.to_datetime(part["local_time"].map(lambda t: t.replace(tzinfo=None)))
+    fig, ax = plt.subplots(figsize=(10, 3.2), dpi=100)
+    ax.fill_between(x, part["low_c"], part["high_c"], step="post", alpha=0.2, label="bounds")
+    ax.plot(x, part["zone_temp_c"], lw=1.0, label="zone")
+    ax.plot(x, part["outdoor_temp_c"], lw=0.6, alpha=0.6, label="outdoor")
+    ax.set_ylabel("degC")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.autofmt_xdate()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def png_markdown(png: bytes, alt: str = "zone temperature vs bounds") -> str:
+    return f"![{alt}](data:image/png;base64,{base64.b64encode(png).decode()})"
