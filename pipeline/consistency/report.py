@@ -11,6 +11,9 @@ import pandas as pd
 
 from pipeline.consistency.evaluate import DEFAULT_LEVELS_KW, Evaluation, evaluate, evaluate_full
 from pipeline.consistency.guideline import guideline, guideline_markdown
+from pipeline.constants import STEP_MINUTES, STEPS_PER_HOUR
+
+STEP = pd.Timedelta(minutes=STEP_MINUTES)
 
 __all__ = [
     "DEFAULT_LEVELS_KW",
@@ -21,31 +24,20 @@ __all__ = [
 ]
 
 
-def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
-    from pipeline.plots import pyplot
-
-    plt = pyplot()
-
-    paths: dict[str, Path] = {}
+def _prediction_plot(plt: Any, ev: Evaluation) -> Any:
+    """Measured vs the rolling 1 h- and 24 h-ahead predictions over the test span."""
     d = ev.pred_c.shape[1]
     ts = pd.to_datetime(ev.ts_start)
-
-    # 1) measured vs predicted over the test span: 24 h-ahead and 1 h-ahead rolling predictions.
     fig, ax = plt.subplots(figsize=(11, 3.6))
     # measured: first horizon step of every window, then the whole horizon of the last one
-    tail = ts[-1] + pd.to_timedelta(np.arange(1, d) * 15, unit="min")
+    tail = ts[-1] + pd.to_timedelta(np.arange(1, d) * STEP_MINUTES, unit="min")
     meas_t = np.concatenate([ts.to_numpy(), tail.to_numpy()])
     meas_v = np.concatenate([ev.meas_c[:, 0], ev.meas_c[-1, 1:]])
     ax.plot(meas_t, meas_v, color="green", lw=1.2, label="measured")
-    for lead, style in ((4, ":"), (d, "--")):
-        shifted = ts + pd.Timedelta(minutes=15 * (lead - 1))
+    for lead, style in ((STEPS_PER_HOUR, ":"), (d, "--")):
+        label = f"predicted {lead / STEPS_PER_HOUR:g} h ahead"
         ax.plot(
-            shifted,
-            ev.pred_c[:, lead - 1],
-            style,
-            color="red",
-            lw=1,
-            label=f"predicted {lead / 4:g} h ahead",
+            ts + STEP * (lead - 1), ev.pred_c[:, lead - 1], style, color="red", lw=1, label=label
         )
     ax.set_ylabel("zone temperature [°C]")
     ax.legend(loc="upper left", fontsize=8)
@@ -53,62 +45,76 @@ def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
     ax.set_title(
         f"{ev.metrics['variant']}: rolling MAE {ev.metrics['mae_c']:.3f} °C over {d}-step horizons"
     )
-    paths["prediction"] = out / "prediction.png"
+    return fig
 
-    # 2) response to the fixed load levels (paper Fig 7) for one window: the hottest test day.
-    figs = [(fig, paths["prediction"])]
+
+def _response_plot(plt: Any, ev: Evaluation) -> Any:
+    """Response to the fixed load levels (paper Fig 7) for one window: the hottest test day."""
+    ts = pd.to_datetime(ev.ts_start)
     fig, ax = plt.subplots(figsize=(7, 3.6))
     n = int(np.argmax(ev.meas_c.max(axis=1)))
-    hours = np.arange(1, d + 1) / 4
+    hours = _hours_ahead(ev)
     cmap = plt.get_cmap("coolwarm")
     for k, lv in enumerate(ev.levels_kw):
-        ax.plot(
-            hours,
-            ev.sweep_c[k, n],
-            color=cmap(k / max(len(ev.levels_kw) - 1, 1)),
-            label=f"{lv:+g} kW",
-        )
+        color = cmap(k / max(len(ev.levels_kw) - 1, 1))
+        ax.plot(hours, ev.sweep_c[k, n], color=color, label=f"{lv:+g} kW")
     ax.plot(hours, ev.meas_c[n], color="green", lw=1.5, label="measured")
     ax.set_xlabel("hours ahead")
     ax.set_ylabel("zone temperature [°C]")
     ax.set_title(
-        f"response to HVAC levels, window from {ts[n]:%Y-%m-%d %H:%M} UTC (TRV {ev.metrics['trv_ch']:.3g} °C·h)"
+        f"response to HVAC levels, window from {ts[n]:%Y-%m-%d %H:%M} UTC "
+        f"(TRV {ev.metrics['trv_ch']:.3g} °C·h)"
     )
     ax.legend(fontsize=8)
-    paths["response"] = out / "response.png"
-    figs.append((fig, paths["response"]))
+    return fig
 
-    # 3) error by lead time.
+
+def _error_by_lead_plot(plt: Any, ev: Evaluation) -> Any:
     fig, ax = plt.subplots(figsize=(7, 3.2))
-    ax.plot(hours, ev.mae_by_step_c)
+    ax.plot(_hours_ahead(ev), ev.mae_by_step_c)
     ax.set_xlabel("lead time [h]")
     ax.set_ylabel("MAE [°C]")
     ax.set_title("error by lead time")
-    paths["error_by_lead"] = out / "error_by_lead.png"
-    figs.append((fig, paths["error_by_lead"]))
+    return fig
 
-    # 4) Jacobian sign map: share of windows with dT[i]/du[j] < 0.
+
+def _jacobian_sign_plot(plt: Any, ev: Evaluation) -> Any:
+    """Share of windows with dT[i]/du[j] < 0, per (output, input) step."""
     fig, ax = plt.subplots(figsize=(4.8, 4.2))
-    im = ax.imshow(
-        ev.wrong_sign_map,
-        origin="lower",
-        vmin=0,
-        vmax=max(1e-9, float(ev.wrong_sign_map.max())),
-        cmap="Reds",
-    )
+    vmax = max(1e-9, float(ev.wrong_sign_map.max()))
+    im = ax.imshow(ev.wrong_sign_map, origin="lower", vmin=0, vmax=vmax, cmap="Reds")
     ax.set_xlabel("input step j (HVAC load)")
     ax.set_ylabel("output step i (temperature)")
     ax.set_title(
         f"share of windows with dT/du < 0\n(overall {ev.metrics['wrong_sign_fraction']:.2%})"
     )
     fig.colorbar(im, ax=ax)
-    paths["jacobian_sign"] = out / "jacobian_sign.png"
-    figs.append((fig, paths["jacobian_sign"]))
+    return fig
 
-    for f, p in figs:
-        f.tight_layout()
-        f.savefig(p, dpi=110)
-        plt.close(f)
+
+def _hours_ahead(ev: Evaluation) -> np.ndarray:
+    return np.arange(1, ev.pred_c.shape[1] + 1) / STEPS_PER_HOUR
+
+
+PLOTS = {
+    "prediction": _prediction_plot,
+    "response": _response_plot,
+    "error_by_lead": _error_by_lead_plot,
+    "jacobian_sign": _jacobian_sign_plot,
+}
+
+
+def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
+    from pipeline.plots import pyplot
+
+    plt = pyplot()
+    paths: dict[str, Path] = {}
+    for name, draw in PLOTS.items():
+        fig = draw(plt, ev)
+        paths[name] = out / f"{name}.png"
+        fig.tight_layout()
+        fig.savefig(paths[name], dpi=110)
+        plt.close(fig)
     return paths
 
 
