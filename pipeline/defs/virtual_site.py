@@ -1,10 +1,12 @@
 """Ingest group: the EnergyPlus virtual site writes its raw BMS trends into the landing folder."""
 
 import datetime as dt
+from pathlib import Path
+from typing import Any
 
 import dagster as dg
 
-from pipeline import paths
+from pipeline import paths, plots
 from pipeline.defs.site_resource import SiteResource
 
 VIRTUAL_SITE_NAME = "virtual-office"  # [site] name of sites/virtual_office.toml
@@ -33,7 +35,6 @@ class VirtualSiteConfig(dg.Config):
 def virtual_site_trends(
     context: dg.AssetExecutionContext, config: VirtualSiteConfig, site: SiteResource
 ) -> dg.MaterializeResult:
-    from pipeline.virtual_site.report import png_markdown, report_markdown, zone_temperature_png
     from pipeline.virtual_site.simulate import DEFAULT_REGIME_CHANGE, simulate_site
 
     cfg = site.load()
@@ -56,30 +57,38 @@ def virtual_site_trends(
         excitation=config.excitation,
         start=dt.date.fromisoformat(config.start),
     )
-    rep = result.report
     context.log.info(
         f"simulated {config.days} days in {result.seconds['simulate']:.1f} s; "
         f"wrote {result.rows} rows in {len(result.files)} files to {landing}"
     )
-    plot = png_markdown(zone_temperature_png(result.truth, max_days=14))
     return dg.MaterializeResult(
-        metadata={
-            "landing_folder": dg.MetadataValue.path(str(landing)),
-            "files": dg.MetadataValue.json([f.name for f in result.files]),
-            "rows": dg.MetadataValue.int(result.rows),
-            "days": dg.MetadataValue.int(config.days),
-            "regime_change": str(regime_change) if regime_change else "none",
-            "comfort_violation_ch_per_day": dg.MetadataValue.float(
-                rep["comfort_violation_ch_per_day"]
-            ),
-            "within_bounds_pct": dg.MetadataValue.float(rep["within_bounds_pct"]),
-            "coil_energy_kwh": dg.MetadataValue.float(rep["coil_energy_kwh"]),
-            "peak_coil_load_kw": dg.MetadataValue.float(rep["peak_coil_load_kw"]),
-            "simulation_seconds": dg.MetadataValue.float(result.seconds["simulate"]),
-            "report": dg.MetadataValue.json(rep),
-            "report_by_month": dg.MetadataValue.md(report_markdown(rep)),
-            "zone_temperature": dg.MetadataValue.md(
-                "Zone temperature vs comfort bounds, last 14 days\n\n" + plot
-            ),
-        }
+        metadata=_simulation_metadata(result, config, landing, regime_change)
     )
+
+
+def _simulation_metadata(
+    result: Any, config: VirtualSiteConfig, landing: Path, regime_change: dt.date | None
+) -> dict[str, Any]:
+    from pipeline.virtual_site.report import report_markdown, zone_temperature_png
+
+    rep = result.report
+    plot = plots.markdown_image(
+        zone_temperature_png(result.truth, max_days=14), "zone temperature vs bounds"
+    )
+    return {
+        "landing_folder": dg.MetadataValue.path(str(landing)),
+        "files": dg.MetadataValue.json([f.name for f in result.files]),
+        "rows": dg.MetadataValue.int(result.rows),
+        "days": dg.MetadataValue.int(config.days),
+        "regime_change": str(regime_change) if regime_change else "none",
+        "comfort_violation_ch_per_day": dg.MetadataValue.float(rep["comfort_violation_ch_per_day"]),
+        "within_bounds_pct": dg.MetadataValue.float(rep["within_bounds_pct"]),
+        "coil_energy_kwh": dg.MetadataValue.float(rep["coil_energy_kwh"]),
+        "peak_coil_load_kw": dg.MetadataValue.float(rep["peak_coil_load_kw"]),
+        "simulation_seconds": dg.MetadataValue.float(result.seconds["simulate"]),
+        "report": dg.MetadataValue.json(rep),
+        "report_by_month": dg.MetadataValue.md(report_markdown(rep)),
+        "zone_temperature": dg.MetadataValue.md(
+            "Zone temperature vs comfort bounds, last 14 days\n\n" + plot
+        ),
+    }

@@ -6,8 +6,6 @@ whole span and per calendar month (local time).
 
 from __future__ import annotations
 
-import base64
-import io
 from typing import Any
 
 import numpy as np
@@ -100,13 +98,12 @@ def format_report(report: dict[str, Any]) -> str:
 
 def zone_temperature_png(truth: pd.DataFrame, max_days: int = 14) -> bytes:
     """PNG of zone temperature against its bounds over the last `max_days` days."""
-    from pipeline.plots import pyplot
-
-    plt = pyplot()
+    from pipeline import plots
 
     part = truth.tail(max_days * STEPS_PER_DAY)
     x = pd.to_datetime(part["local_time"].map(lambda t: t.replace(tzinfo=None)))
-    fig, ax = plt.subplots(figsize=(10, 3.2), dpi=100)
+    fig, ax = plots.figure(10, 3.2)
+    ax = ax[0, 0]
     ax.fill_between(x, part["low_c"], part["high_c"], step="post", alpha=0.2, label="bounds")
     ax.plot(x, part["zone_temp_c"], lw=1.0, label="zone")
     ax.plot(x, part["outdoor_temp_c"], lw=0.6, alpha=0.6, label="outdoor")
@@ -114,12 +111,4 @@ def zone_temperature_png(truth: pd.DataFrame, max_days: int = 14) -> bytes:
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     fig.autofmt_xdate()
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
-
-
-def png_markdown(png: bytes, alt: str = "zone temperature vs bounds") -> str:
-    return f"![{alt}](data:image/png;base64,{base64.b64encode(png).decode()})"
+    return plots.png_bytes(fig, dpi=100)

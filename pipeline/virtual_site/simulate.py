@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import datetime as dt
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 from zoneinfo import ZoneInfo
@@ -16,13 +16,13 @@ from zoneinfo import ZoneInfo
 import pandas as pd
 
 from pipeline.constants import RHO_AIR, STEP_SECONDS
-from pipeline.hvac.ahu import Controller, SiteObservation, air_side, clip_action
+from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side, clip_action
 from pipeline.hvac.baseline import (
     BaselineSettings,
     Excitation,
     Guideline36Baseline,
 )
-from pipeline.hvac.comfort import comfort_bounds, is_occupied
+from pipeline.hvac.comfort import comfort_bounds, is_occupied, local_hour
 from pipeline.paths import PROJECT_ROOT
 from pipeline.site.config import Actuators, Comfort, SiteConfig, load_site
 from pipeline.virtual_site.engine import ZoneEngine, ZoneInputs
@@ -69,6 +69,27 @@ def step_times(
     return utc, utc.tz_convert(ZoneInfo(weather.timezone))
 
 
+def _observe(readings: Any, now: dt.datetime, people: int) -> SiteObservation:
+    """What a controller sees at the start of a step: BMS-like points, solar clipped at 0."""
+    return SiteObservation(
+        local_time=now,
+        zone_temp_c=readings.zone_temp_c,
+        outdoor_temp_c=readings.outdoor_temp_c,
+        solar_w_m2=max(readings.solar_w_m2, 0.0),
+        occupancy=people,
+    )
+
+
+def _zone_inputs(action: AhuAction, g: Any) -> ZoneInputs:
+    return ZoneInputs(
+        supply_mass_flow_kg_s=RHO_AIR * action.supply_airflow_m3s,
+        supply_temp_c=action.supply_temp_c,
+        people=g.people,
+        occupant_plug_w=g.occupant_plug_w,
+        heat_lamp_w=g.heat_lamp_w,
+    )
+
+
 def run_closed_loop(
     controller: Controller,
     *,
@@ -90,58 +111,40 @@ def run_closed_loop(
     gains = gains or OfficeGains(GainsConfig())
     comfort = comfort or Comfort()
     limits = limits or default_limits()
-    rows: list[tuple[Any, ...]] = []
+    rows: list[dict[str, Any]] = []
     with ZoneEngine(w, start, days, warmup_days=warmup_days) as engine:
         utc, local = step_times(start, engine.n_steps, w)
         readings = engine.reset()
         for k in range(engine.n_steps):
             now = local[k].to_pydatetime()
             g = gains.at(now)
-            obs = SiteObservation(
-                local_time=now,
-                zone_temp_c=readings.zone_temp_c,
-                outdoor_temp_c=readings.outdoor_temp_c,
-                solar_w_m2=max(readings.solar_w_m2, 0.0),
-                occupancy=g.people,
-            )
-            hour = now.hour + now.minute / 60.0
+            obs = _observe(readings, now, g.people)
+            hour = local_hour(now)
             occupied = is_occupied(hour, comfort)
             action = controller.act(obs)
             if excitation is not None:
                 action = excitation.apply(action, obs, comfort, limits)
             action = clip_action(action, limits, occupied)
             air = air_side(action, obs.zone_temp_c, obs.outdoor_temp_c)
-            after = engine.step(
-                ZoneInputs(
-                    supply_mass_flow_kg_s=RHO_AIR * action.supply_airflow_m3s,
-                    supply_temp_c=action.supply_temp_c,
-                    people=g.people,
-                    occupant_plug_w=g.occupant_plug_w,
-                    heat_lamp_w=g.heat_lamp_w,
-                )
-            )
+            after = engine.step(_zone_inputs(action, g))
             low, high = comfort_bounds(hour, comfort)
             rows.append(
-                (
-                    utc[k],
-                    now,
-                    obs.zone_temp_c,
-                    after.zone_temp_c,
-                    obs.outdoor_temp_c,
-                    obs.solar_w_m2,
-                    g.people,
-                    g.heat_lamp_w,
-                    action.supply_airflow_m3s,
-                    action.outdoor_airflow_m3s,
-                    action.supply_temp_c,
-                    air.mixed_temp_c,
-                    air.coil_load_w,
-                    air.zone_load_w,
-                    after.hvac_sensible_w,
-                    low,
-                    high,
-                    occupied,
-                )
+                {
+                    "ts_utc": utc[k],
+                    "local_time": now,
+                    "zone_temp_c": obs.zone_temp_c,
+                    "zone_temp_next_c": after.zone_temp_c,
+                    "outdoor_temp_c": obs.outdoor_temp_c,
+                    "solar_w_m2": obs.solar_w_m2,
+                    "occupancy": g.people,
+                    "heat_lamp_w": g.heat_lamp_w,
+                    **asdict(action),
+                    **asdict(air),
+                    "eplus_zone_load_w": after.hvac_sensible_w,
+                    "low_c": low,
+                    "high_c": high,
+                    "occupied": occupied,
+                }
             )
             readings = after
     return pd.DataFrame(rows, columns=list(TRUTH_COLUMNS))
@@ -167,6 +170,16 @@ TRUTH_COLUMNS = (
     "high_c",
     "occupied",
 )
+
+
+def _trend_settings(
+    given: TrendLogSettings | None, seed: int, w: WeatherFile, site: SiteConfig
+) -> TrendLogSettings:
+    settings = given or TrendLogSettings(seed=seed + 2)
+    if w.timezone != site.site.timezone:
+        # the site file names one time zone; a different location's clock must carry offsets
+        settings = replace(settings, timestamps="offset")
+    return settings
 
 
 def simulate_site(
@@ -206,24 +219,20 @@ def simulate_site(
         limits=limits,
     )
     t1 = time.perf_counter()
-    settings = trend_settings or TrendLogSettings(seed=seed + 2)
-    if w.timezone != site.site.timezone:
-        # the site file names one time zone; a different location's clock must carry offsets
-        settings = replace(settings, timestamps="offset")
+    settings = _trend_settings(trend_settings, seed, w, site)
     files, rows = write_trend_logs(truth, Path(out_dir), w.timezone, settings)
     t2 = time.perf_counter()
     if truth_path is not None:
         Path(truth_path).parent.mkdir(parents=True, exist_ok=True)
         truth.drop(columns=["local_time"]).to_parquet(truth_path, index=False)
-    report = site_report(truth)
-    report.update(
-        weather=w.name,
-        start=start.isoformat(),
-        regime_change=regime_change.isoformat() if regime_change else None,
-        economizer=economizer,
-        excitation=excitation,
-        seed=seed,
-    )
+    report = site_report(truth) | {
+        "weather": w.name,
+        "start": start.isoformat(),
+        "regime_change": regime_change.isoformat() if regime_change else None,
+        "economizer": economizer,
+        "excitation": excitation,
+        "seed": seed,
+    }
     return SimulationResult(
         truth=truth,
         files=files,
