@@ -22,7 +22,7 @@ def timeline_png(clean: pd.DataFrame, spans: Spans) -> bytes:
             s.stop_ts,
             color=SPAN_COLORS[s.name],
             alpha=0.2,
-            label=f"{s.name} ({s.n_rows / 96:.1f} d)",
+            label=f"{s.name} ({s.days:.1f} d)",
         )
     gaps = clean["gap_flag"].to_numpy() == 2
     if gaps.any():

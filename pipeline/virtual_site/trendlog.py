@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
+from pipeline.constants import STEPS_PER_DAY
 from pipeline.site.units import to_si
 
 
@@ -113,7 +114,7 @@ def trend_samples(truth: pd.DataFrame, settings: TrendLogSettings | None = None)
     step_min = 15
     minutes = np.arange(0, n_steps * step_min, s.poll_minutes)
     at_step = np.minimum(minutes // step_min, n_steps - 1)
-    days = n_steps / 96.0
+    days = n_steps / STEPS_PER_DAY
     t0 = pd.Timestamp(truth["ts_utc"].iloc[0])
     signals = _signals_si(truth)
     ramp_end = truth["zone_temp_next_c"].to_numpy()[-1]
