@@ -91,13 +91,44 @@ def air_side(action: AhuAction, zone_temp_c: float, outdoor_temp_c: float) -> Ah
     )
 
 
-def clip_action(action: AhuAction, limits: Actuators, occupied: bool) -> AhuAction:
-    """Hold an action inside the equipment bounds (paper Table 2) and Q_out <= Q_sup."""
-    q_min = limits.supply_airflow_min_occupied_m3s if occupied else 0.0
-    q_sup = min(max(action.supply_airflow_m3s, q_min), limits.supply_airflow_max_m3s)
-    q_out = min(max(action.outdoor_airflow_m3s, 0.0), q_sup)
-    t_sup = min(max(action.supply_temp_c, limits.supply_temp_min_c), limits.supply_temp_max_c)
-    return AhuAction(q_sup, q_out, t_sup)
+def clip_arrays(
+    supply_airflow_m3s: ArrayLike,
+    outdoor_airflow_m3s: ArrayLike,
+    supply_temp_c: ArrayLike,
+    limits: Actuators,
+    occupied: ArrayLike,
+    min_outdoor_air: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The equipment bounds (paper Table 2) and Q_out <= Q_sup, over arrays of actions.
+
+    With `min_outdoor_air`, Q_out is also held at or above the site's minimum outdoor air while
+    occupied (Table 2 leaves it free, but under-ventilating is no saving); Q_out <= Q_sup wins
+    where the two meet, and Q_sup >= the occupied minimum makes that rare.
+    """
+    occ = np.asarray(occupied, dtype=bool)
+    q_min = np.where(occ, limits.supply_airflow_min_occupied_m3s, 0.0)
+    q_sup = np.clip(np.asarray(supply_airflow_m3s, float), q_min, limits.supply_airflow_max_m3s)
+    q_out_min = np.where(occ, limits.min_outdoor_airflow_m3s, 0.0) if min_outdoor_air else 0.0
+    q_out = np.minimum(np.maximum(np.asarray(outdoor_airflow_m3s, float), q_out_min), q_sup)
+    t_sup = np.clip(
+        np.asarray(supply_temp_c, float), limits.supply_temp_min_c, limits.supply_temp_max_c
+    )
+    return q_sup, q_out, t_sup
+
+
+def clip_action(
+    action: AhuAction, limits: Actuators, occupied: bool, min_outdoor_air: bool = False
+) -> AhuAction:
+    """`clip_arrays` for one action."""
+    q_sup, q_out, t_sup = clip_arrays(
+        action.supply_airflow_m3s,
+        action.outdoor_airflow_m3s,
+        action.supply_temp_c,
+        limits,
+        occupied,
+        min_outdoor_air,
+    )
+    return AhuAction(float(q_sup), float(q_out), float(t_sup))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,101 @@
+"""The agent's interface to an AHU-VAV zone, shared by the training environment, the
+closed-loop controller and the deployable bundle (so one policy runs on all three):
+
+- actions in [-1, 1]^3 <-> supply airflow, outdoor airflow, supply temperature over the site's
+  `[actuators]` ranges (`to_setpoints`);
+- the observation vector (`observation`): zone and outdoor temperature, solar, occupancy, local
+  time of day, the `[comfort]` bounds now and 1, 2, 4 h ahead, and the previous action. No
+  forecasts: everything is known to a controller at the time it acts.
+
+Pure numpy, batched over the first axis; scalars work as arrays of one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from pipeline.hvac.comfort import bounds_array
+from pipeline.site.config import Actuators, Comfort
+
+N_ACTIONS = 3  # supply airflow, outdoor airflow, supply temperature
+BOUNDS_AHEAD_H = (0.0, 1.0, 2.0, 4.0)
+OBS_NAMES: tuple[str, ...] = (
+    "zone_temp",
+    "outdoor_temp",
+    "solar",
+    "occupancy",
+    "tod_sin",
+    "tod_cos",
+    *[f"{b}_{h:g}h" for h in BOUNDS_AHEAD_H for b in ("low", "high")],
+    "prev_supply_airflow",
+    "prev_outdoor_airflow",
+    "prev_supply_temp",
+)
+N_OBS = len(OBS_NAMES)
+# fixed, site-independent scaling so a policy's inputs are O(1)
+TEMP_CENTER_C, TEMP_SCALE_C = 22.0, 5.0
+SOLAR_SCALE = 1000.0
+OCC_SCALE = 10.0
+
+
+def to_setpoints(action: ArrayLike, limits: Actuators) -> tuple[np.ndarray, ...]:
+    """[-1, 1]^3 -> (Q_sup, Q_out in [0, Q_max] m3/s, T_sup in [T_min, T_max] degC), linear.
+    Values outside [-1, 1] map outside the ranges (the clip and the action penalty see them)."""
+    a = np.asarray(action, dtype=float).reshape(-1, N_ACTIONS)
+    half = (a + 1.0) / 2.0
+    q_max = limits.supply_airflow_max_m3s
+    t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
+    return half[:, 0] * q_max, half[:, 1] * q_max, t_lo + half[:, 2] * (t_hi - t_lo)
+
+
+def from_setpoints(
+    supply_airflow_m3s: ArrayLike,
+    outdoor_airflow_m3s: ArrayLike,
+    supply_temp_c: ArrayLike,
+    limits: Actuators,
+) -> np.ndarray:
+    """The inverse of `to_setpoints`: logged setpoints as normalised actions (N, 3)."""
+    q_max = limits.supply_airflow_max_m3s
+    t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
+    cols = (
+        np.asarray(supply_airflow_m3s, float) / q_max,
+        np.asarray(outdoor_airflow_m3s, float) / q_max,
+        (np.asarray(supply_temp_c, float) - t_lo) / (t_hi - t_lo),
+    )
+    return np.stack([2.0 * c - 1.0 for c in cols], axis=-1).reshape(-1, N_ACTIONS)
+
+
+def _temp(t: ArrayLike) -> np.ndarray:
+    return (np.asarray(t, dtype=float) - TEMP_CENTER_C) / TEMP_SCALE_C
+
+
+def observation(
+    zone_temp_c: ArrayLike,
+    outdoor_temp_c: ArrayLike,
+    solar_w_m2: ArrayLike,
+    occupancy: ArrayLike,
+    local_hour: ArrayLike,
+    prev_action: ArrayLike,
+    comfort: Comfort,
+) -> np.ndarray:
+    """(N, N_OBS) float32 observation vectors, in the order of OBS_NAMES."""
+    hour = np.atleast_1d(np.asarray(local_hour, dtype=float))
+    angle = 2.0 * np.pi * hour / 24.0
+    bounds = []
+    for ahead in BOUNDS_AHEAD_H:
+        low, high = bounds_array((hour + ahead) % 24.0, comfort)
+        bounds += [_temp(low), _temp(high)]
+    cols = [
+        _temp(zone_temp_c),
+        _temp(outdoor_temp_c),
+        np.asarray(solar_w_m2, dtype=float) / SOLAR_SCALE,
+        np.asarray(occupancy, dtype=float) / OCC_SCALE,
+        np.sin(angle),
+        np.cos(angle),
+        *bounds,
+    ]
+    n = hour.shape[0]
+    head = np.stack([np.broadcast_to(np.asarray(c, float), (n,)) for c in cols], axis=-1)
+    prev = np.asarray(prev_action, dtype=float).reshape(n, N_ACTIONS)
+    return np.concatenate([head, prev], axis=-1).astype(np.float32)
