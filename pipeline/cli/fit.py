@@ -12,6 +12,16 @@ from pipeline.cli import UsageError, positive_float
 from pipeline.modnn.config import VARIANTS
 
 
+def _seed_list(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}") from e
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct seeds, got {text!r}")
+    return seeds
+
+
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "fit",
@@ -28,6 +38,13 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--test-days", required=True, type=positive_float)
     p.add_argument("--variant", default="pimodnn", choices=VARIANTS)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seeds",
+        type=_seed_list,
+        metavar="S,S,...",
+        help="fit each seed (parallel processes where cores allow); JSON: runs, mean, spread",
+    )
+    p.add_argument("--workers", type=int, help="parallel seed processes (default: one per core)")
     p.add_argument("--json", type=Path, metavar="PATH", help="write the metrics as JSON here")
     p.add_argument("--epochs", type=int, help="maximum epochs (default: Table A1, 200)")
     p.add_argument("--patience", type=int, help="early-stopping patience (default 10)")
@@ -45,15 +62,15 @@ def add_parser(subparsers: Any) -> None:
 
 def _load_inputs(args: argparse.Namespace) -> tuple[Any, Any]:
     """The site file and the clean table of exactly the files given (bad input: UsageError)."""
+    from pipeline.datasets import clean_from_files
     from pipeline.site.config import load_site
-    from pipeline.trends.ingest import load_clean
 
     for f in [args.site, *args.data]:
         if not Path(f).is_file():
             raise UsageError(f"{f}: file not found")
     site = load_site(args.site)
-    try:
-        clean = load_clean(site, args.data)
+    try:  # a throwaway warehouse: the fit sees these files, not what else the site holds
+        clean = clean_from_files(site, args.data)
     except ValueError as e:  # e.g. no row of the files survived ingestion
         raise UsageError(f"{', '.join(map(str, args.data))}: {e}") from e
     return site, clean
@@ -99,35 +116,90 @@ def run_fit(args: argparse.Namespace) -> int:
     site, clean = _load_inputs(args)
     cfg = _model_config(args)
     spans = _split(args, clean)
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    seeds = args.seeds or (cfg.seed,)
+    print(
+        f"fitting {cfg.variant} (seed{'s' if args.seeds else ''} {', '.join(map(str, seeds))}): "
+        f"train {spans.train.start_ts:%Y-%m-%d}..{spans.train.stop_ts:%Y-%m-%d}, "
+        f"val ..{spans.val.stop_ts:%Y-%m-%d}, test ..{spans.test.stop_ts:%Y-%m-%d}",
+        file=sys.stderr,
+    )
+    out = (
+        _fit_seeds(args, site, clean, spans, cfg)
+        if args.seeds
+        else _fit_one(args, site, clean, spans, cfg)
+    )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2, default=str))
+    return 0
+
+
+def _fit_one(
+    args: argparse.Namespace, site: Any, clean: Any, spans: Any, cfg: Any
+) -> dict[str, Any]:
     # Heavy imports only once the arguments are known to be usable.
-    from pipeline.consistency.report import build_report, evaluate_full
-    from pipeline.modnn.train import fit, format_progress
+    from pipeline.consistency.report import build_report
+    from pipeline.modnn.train import format_progress
+    from pipeline.study.seeds import fit_and_score
 
     def progress(stats: Any, eta: float) -> None:
         if not args.quiet:
             print(format_progress(stats, eta, cfg.epochs), file=sys.stderr, flush=True)
 
-    print(
-        f"fitting {cfg.variant} (seed {cfg.seed}): "
-        f"train {spans.train.start_ts:%Y-%m-%d}..{spans.train.stop_ts:%Y-%m-%d}, "
-        f"val ..{spans.val.stop_ts:%Y-%m-%d}, test ..{spans.test.stop_ts:%Y-%m-%d}",
-        file=sys.stderr,
-    )
-    result = fit(clean, spans, cfg, progress=progress)
-    ev = evaluate_full(result.bundle, clean, spans, site.model.load_levels_kw)
-    out = {**ev.metrics, **result.summary()}
+    out, result, ev = fit_and_score(clean, spans, cfg, site.model.load_levels_kw, progress)
     if args.report:
-        out, md, _ = build_report(ev, args.report, result.summary(), site.model.mae_threshold_c)
+        report, md, _ = build_report(ev, args.report, result.summary(), site.model.mae_threshold_c)
+        out = {**report, "seed": out["seed"], "provenance": out["provenance"]}
         print(f"report: {md}", file=sys.stderr)
     if args.save:
         from pipeline.modnn.io import save_bundle
 
         save_bundle(result.bundle, args.save)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2, default=str))
     print(_summary_line(out))
-    return 0
+    return out
+
+
+def _fit_seeds(
+    args: argparse.Namespace, site: Any, clean: Any, spans: Any, cfg: Any
+) -> dict[str, Any]:
+    """Every seed in its own process; JSON {seeds, runs, mean, spread}."""
+    import tempfile
+
+    from pipeline.study.seeds import run_seeds, summarise
+
+    if args.report or args.save:
+        raise UsageError("--report and --save take one model: use --seed, not --seeds")
+    with tempfile.TemporaryDirectory(prefix="thermopilot-seeds-") as tmp:
+        clean_path = Path(tmp) / "clean.parquet"
+        clean.to_parquet(clean_path, index=False)
+
+        def done(run: dict[str, Any]) -> None:
+            print(f"seed {run['seed']}: {_summary_line(run)}", file=sys.stderr, flush=True)
+
+        runs = run_seeds(
+            str(clean_path), spans, cfg, args.seeds, site.model.load_levels_kw, args.workers, done
+        )
+    out = summarise(runs)
+    print(f"mean of {len(runs)} seeds: {_summary_line(out['mean'])}")
+    print(_spread_line(out))
+    return out
+
+
+def _spread_line(out: dict[str, Any]) -> str:
+    m, s = out["mean"], out["spread"]
+    lead = ", ".join(
+        f"{k} {m['mae_by_lead_c'][k]:.3f} ± {s['mae_by_lead_c'][k]:.3f}"
+        for k in ("1h", "6h", "24h")
+        if k in m.get("mae_by_lead_c", {})
+    )
+    worst_trv = max(r["trv_ch"] for r in out["runs"])
+    worst_sign = max(r["wrong_sign_fraction"] or 0.0 for r in out["runs"])
+    return (
+        f"MAE {m['mae_c']:.3f} ± {s['mae_c']:.3f} C (std over seeds {out['seeds']}; {lead}); "
+        f"worst run: TRV {worst_trv:.4g} C*h, wrong sign {worst_sign:.2%}"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

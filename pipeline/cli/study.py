@@ -54,10 +54,10 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from pipeline import paths
     from pipeline.cli import UsageError
+    from pipeline.datasets import clean_from_files
     from pipeline.site.config import load_site
     from pipeline.study.report import write_report
     from pipeline.study.runner import STUDY_VARIANTS, StudyGrid, run_study
-    from pipeline.trends.ingest import load_clean
 
     site = load_site(args.site)
     try:
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from e
     try:
-        clean = load_clean(site, args.data)
+        clean = clean_from_files(site, args.data)  # exactly these files
     except ValueError as e:  # e.g. no row of the files survived ingestion
         raise UsageError(f"{', '.join(map(str, args.data))}: {e}") from e
     cache = args.cache or paths.state_dir() / "study" / site.site.name

@@ -131,6 +131,7 @@ def pimodnn_model(
 ) -> dg.Output[ModelRef]:
     from pipeline.modnn.config import ModelConfig
     from pipeline.modnn.io import save_bundle
+    from pipeline.modnn.provenance import provenance
     from pipeline.modnn.registry import log_and_register
     from pipeline.modnn.train import fit, format_progress
 
@@ -149,6 +150,8 @@ def pimodnn_model(
         context.log.info(format_progress(stats, eta, model_cfg.epochs))
 
     result = fit(clean, regime_windows.spans, model_cfg, progress=progress)
+    # what this fit is a function of (its declared upstream, pinned by hash), for MLflow
+    prov = provenance(clean, model_cfg, regime_windows.spans)
     site = regime_windows.site
     bundle_dir = save_bundle(result.bundle, _model_dir(site) / "current")
     ref = log_and_register(
@@ -157,7 +160,12 @@ def pimodnn_model(
         bundle_dir,
         model_name=f"{site}-pimodnn",
         run_name=f"{config.variant}-seed{config.seed}",
-        extra_params={"site": site, "regime_windows": regime_windows.to_dict()},
+        extra_params={
+            "site": site,
+            "regime_windows": regime_windows.to_dict(),
+            "data_sha256": prov["data_sha256"],
+            "provenance": prov,
+        },
     )
     s = result.summary()
     return dg.Output(

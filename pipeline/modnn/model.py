@@ -42,10 +42,13 @@ and feed x into the GRU as the paper's f_E(x, w) does: nothing then controls the
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from pipeline.modnn import rollout
 from pipeline.modnn.config import ModelConfig
 from pipeline.modnn.windows import FEATURES, T_OUT, W_SLICE, U, X
 
@@ -126,6 +129,8 @@ class PIModNN(nn.Module):
         # Feedback gains as shares of the f_A slope bound (logits: envelope, mass, rest).
         self.gain_logits = nn.Parameter(torch.tensor([-1.0, -1.0, 0.0]))
         self.mass_logits = nn.Parameter(torch.tensor([-3.0, -5.0, 0.0]))
+        # Run the step loop in C (rollout.py) where it is built; False: the PyTorch loop.
+        self.compiled = True
 
     def gains(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """(k, c, b, d): envelope and mass conductances seen by the air; mass couplings."""
@@ -150,31 +155,90 @@ class PIModNN(nn.Module):
         )
         k, c, b, d = self.gains()
         # Everything that does not depend on the state is computed for all steps at once:
-        # f_B(u) (u alone), the GRU over w (constrained: x is not an input) and the outdoor terms.
+        # f_B(u) (u alone), the GRU's input gates over w and the outdoor terms.
         drive = self.f_b(u) + k * t_out
-        h = win.new_zeros(win.shape[0], self.cfg.fe_hidden)
-        if self.gru is not None:
-            drive = drive + self.head(self.gru(w)[0]).squeeze(-1)
-        mass_drive = (d * t_out).unbind(1)
-        drive_t, w_t, x_t = drive.unbind(1), w.unbind(1), x_meas.unbind(1)
-        w1, w2 = self.f_a.weights()
-        b1, b2 = self.f_a.b1, self.f_a.b2
         keep = None
         if teacher_ratio < 1.0:  # encoder input mixes measured and predicted temperature
-            keep = (torch.rand_like(x_meas[:, :e_len]) < teacher_ratio).unbind(1)
+            keep = torch.rand_like(x_meas[:, :e_len]) < teacher_ratio
+        if self.compiled and not self.f_a.linear and rollout.available():
+            return self._rollout_c(drive, d * t_out, x_meas[:, :n_steps], keep, w, (k, c, b, d))
+        return self._rollout_torch(drive, d * t_out, x_meas, keep, w, (k, c, b, d))
+
+    def _rollout_c(
+        self,
+        drive: Tensor,
+        mass_drive: Tensor,
+        x_meas: Tensor,
+        keep: Tensor | None,
+        w: Tensor,
+        gains: tuple[Tensor, Tensor, Tensor, Tensor],
+    ) -> Tensor:
+        """The step loop in C (rollout.py): the same step as _rollout_torch, term by term."""
+        if self.gru is not None:  # constrained: the GRU sees w only
+            g = self.gru
+            names = ("weight_ih_l0", "bias_ih_l0", "weight_hh_l0", "bias_hh_l0")
+            w_ih, b_ih, w_hh, b_hh = (cast(Tensor, getattr(g, n)) for n in names)
+            wx = None
+        else:  # unconstrained: column 0 of the cell's input weights multiplies x
+            assert self.gru_cell is not None
+            cell = self.gru_cell
+            w_ih, b_ih, w_hh, b_hh = (
+                cell.weight_ih[:, 1:],
+                cell.bias_ih,
+                cell.weight_hh,
+                cell.bias_hh,
+            )
+            wx = cell.weight_ih[:, 0]
+        w1, w2 = self.f_a.weights()
+        return rollout.rollout(
+            drive,
+            mass_drive,
+            x_meas,
+            keep,
+            self.cfg.encoder_len,
+            gru=(w, w_ih, b_ih, wx, w_hh, b_hh),
+            head=(self.head.weight[0], self.head.bias[0]),
+            f_a=(w1, w2, self.f_a.b1, self.f_a.b2),
+            gains=gains,
+        )
+
+    def _rollout_torch(
+        self,
+        drive: Tensor,
+        mass_drive: Tensor,
+        x_meas: Tensor,
+        keep: Tensor | None,
+        w: Tensor,
+        gains: tuple[Tensor, Tensor, Tensor, Tensor],
+    ) -> Tensor:
+        """The step loop in PyTorch ops (the reference for the C loop, and its fallback)."""
+        e_len, n_steps = self.cfg.encoder_len, drive.shape[1]
+        k, c, b, d = gains
+        h = drive.new_zeros(drive.shape[0], self.cfg.fe_hidden)
+        if self.gru is not None:
+            drive = drive + self.head(self.gru(w)[0]).squeeze(-1)
+        drive_t, md_t, w_t, x_t = (
+            drive.unbind(1),
+            mass_drive.unbind(1),
+            w.unbind(1),
+            x_meas.unbind(1),
+        )
+        keep_t = None if keep is None else keep.unbind(1)
+        w1, w2 = self.f_a.weights()
+        b1, b2 = self.f_a.b1, self.f_a.b2
         x, m = x_t[0], x_t[0]
         preds = []
         for t in range(n_steps):
             if t == e_len - 1:
                 x = x_t[t]  # the initial condition of the horizon is measured
             elif t < e_len - 1:
-                x = x_t[t] if keep is None else torch.where(keep[t], x_t[t], x)
+                x = x_t[t] if keep_t is None else torch.where(keep_t[t], x_t[t], x)
             q = drive_t[t] - (k + c) * x + c * m
             if self.gru_cell is not None:  # unconstrained: x enters the GRU
                 h = self.gru_cell(torch.cat([x.unsqueeze(-1), w_t[t]], -1), h)
                 q = q + self.head(h).squeeze(-1)
             dx = self.f_a.map(q, w1, w2, b1, b2)
-            x, m = x + dx, (1 - b - d) * m + b * x + mass_drive[t]
+            x, m = x + dx, (1 - b - d) * m + b * x + md_t[t]
             if t >= e_len - 1:
                 preds.append(x)
         return torch.stack(preds, dim=1)

@@ -27,6 +27,7 @@ from typing import Any
 import pandas as pd
 
 from pipeline.modnn.config import VARIANTS
+from pipeline.modnn.provenance import data_hash
 from pipeline.study.rule_importance import ri_table
 
 STUDY_VARIANTS = VARIANTS  # in the order the priors are added
@@ -35,7 +36,7 @@ CURVE_VARIANTS = ("pimodnn", "lstm")
 # the paper's two indices, plus the wrong-sign share of dT/du (TRV can be 0 while signs are wrong)
 RI_METRICS = ("mae_c", "trv_ch", "wrong_sign_fraction")
 # bump when a change of the model or metrics makes cached cells stale
-STUDY_CODE_VERSION = "1"
+STUDY_CODE_VERSION = "2"  # 2: the C step loop (other rounding), seed means
 
 
 @dataclass(frozen=True)
@@ -119,11 +120,6 @@ class StudyResult:
             "seconds": round(self.seconds, 1),
             **self.meta,
         }
-
-
-def data_hash(clean: pd.DataFrame) -> str:
-    h = hashlib.sha256(pd.util.hash_pandas_object(clean, index=False).to_numpy().tobytes())
-    return h.hexdigest()[:20]
 
 
 def study_spans(clean: pd.DataFrame, cell: Cell) -> Any:
