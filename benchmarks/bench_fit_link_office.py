@@ -63,7 +63,9 @@ def reference_venv() -> Path:
 
 
 def bench_ours(variant: str, seed: int, threads: int) -> dict:
+    from pipeline.consistency.evaluate import evaluate
     from pipeline.datasets import load_link_office
+    from pipeline.modnn import rollout
     from pipeline.modnn.config import ModelConfig
     from pipeline.modnn.train import fit
     from pipeline.modnn.windows import split_spans
@@ -72,7 +74,12 @@ def bench_ours(variant: str, seed: int, threads: int) -> dict:
     spans = split_spans(df, TRAIN_DAYS, VAL_DAYS, TEST_DAYS)
     res = fit(df, spans, ModelConfig(variant=variant, seed=seed, threads=threads))  # type: ignore[arg-type]
     s = res.summary()
+    m = evaluate(res.bundle, df, spans, jacobian=False)
     return {
+        "best_epoch": s["best_epoch"],
+        "mae_c": m["mae_c"],
+        "mae_by_lead_c": m["mae_by_lead_c"],
+        "step_loop": "c" if rollout.available() else "torch",
         "train_seconds": s["train_seconds"],
         "epochs": s["epochs"],
         "seconds_per_epoch": s["seconds_per_epoch"],
@@ -143,6 +150,11 @@ def main() -> int:
         return 0
     ours = bench_ours(args.variant, args.seed, args.threads)
     print(_line(f"thermopilot {args.variant}", ours))
+    lead = ", ".join(f"{k} {v:.3f}" for k, v in ours["mae_by_lead_c"].items())
+    print(
+        f"{'':<22} best epoch {ours['best_epoch']}, test MAE {ours['mae_c']:.3f} C ({lead}), "
+        f"step loop: {ours['step_loop']}"
+    )
     if not args.reference:
         return 0
     ref = bench_reference(args.seed, args.threads)

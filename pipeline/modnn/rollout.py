@@ -82,8 +82,8 @@ def library() -> ctypes.CDLL | None:
     """The compiled rollout, or None (PyTorch loop) when it cannot be built or is disabled."""
     if os.environ.get("THERMOPILOT_ROLLOUT", "c") == "torch":
         return None
-    target = cache_dir() / f"rollout-{_source_key()}.so"
     try:
+        target = cache_dir() / f"rollout-{_source_key()}.so"
         if not target.is_file():
             _build(target)
         return ctypes.CDLL(str(target))
