@@ -2,7 +2,7 @@
 
 import dagster as dg
 
-from pipeline.defs import ingest, jobs, model, sql_assets, study, virtual_site
+from pipeline.defs import control, ingest, jobs, model, sql_assets, study, virtual_site
 from pipeline.defs.resources import resources
 
 
@@ -19,8 +19,11 @@ def defs() -> dg.Definitions:
             model.consistency_report,
             model.model_guideline,
             study.prior_value_study,
+            control.pimodnn_ensemble,
+            control.sac_agent,
+            control.controller_evaluation,
         ],
-        asset_checks=[*ingest.CLEAN_CHECKS, *model.MODEL_CHECKS],
+        asset_checks=[*ingest.CLEAN_CHECKS, *model.MODEL_CHECKS, *control.CONTROL_CHECKS],
         jobs=[jobs.demo_job],
         resources=resources(),
     )

@@ -74,8 +74,9 @@ class Rule:
     def applies(self, mod: str) -> bool:
         if mod in self.except_modules:
             return False
-        if self.where == ("*domain*",):
-            return not (mod.startswith("pipeline.defs") or mod == "pipeline.definitions")
+        if self.where == ("*domain*",):  # entry points (definitions, the CLI) may drive Dagster
+            entry = ("pipeline.defs", "pipeline.definitions", "pipeline.cli")
+            return not any(mod == e or mod.startswith(e + ".") for e in entry)
         return any(mod == f"pipeline.{w}" or mod.startswith(f"pipeline.{w}.") for w in self.where)
 
 

@@ -69,6 +69,13 @@ class JsonIOManager(dg.ConfigurableIOManager):
         tmp.replace(path)  # a reader never sees half a file
         context.add_output_metadata({"handoff": dg.MetadataValue.path(str(path))})
 
+    def has(self, key: dg.AssetKey, partition: str | None = None) -> bool:
+        return self._path(key, partition).exists()
+
+    def value(self, key: dg.AssetKey, partition: str | None = None) -> Any:
+        """What `key` last handed on, outside a run (the CLI reads results this way)."""
+        return decode(json.loads(self._path(key, partition).read_text()))
+
     def load_input(self, context: dg.InputContext) -> Any:
         upstream = context.upstream_output
         key = context.asset_key

@@ -5,7 +5,8 @@ import dagster as dg
 
 demo_job = dg.define_asset_job(
     "demo_job",
-    selection=dg.AssetSelection.groups("ingest", "model"),
+    selection=dg.AssetSelection.groups("ingest", "model", "control"),
     executor_def=dg.in_process_executor,
-    description="The whole demo: virtual-site trends -> clean_15min -> model -> consistency report.",
+    description="The whole demo: virtual-site trends -> clean_15min -> model -> consistency "
+    "report -> ensemble -> SAC agent -> closed-loop evaluation.",
 )

@@ -39,7 +39,7 @@ SOLAR_SCALE = 1000.0
 OCC_SCALE = 10.0
 
 
-def to_setpoints(action: ArrayLike, limits: Actuators) -> tuple[np.ndarray, ...]:
+def to_setpoints(action: ArrayLike, limits: Actuators) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """[-1, 1]^3 -> (Q_sup, Q_out in [0, Q_max] m3/s, T_sup in [T_min, T_max] degC), linear.
     Values outside [-1, 1] map outside the ranges (the clip and the action penalty see them)."""
     a = np.asarray(action, dtype=float).reshape(-1, N_ACTIONS)
@@ -49,21 +49,14 @@ def to_setpoints(action: ArrayLike, limits: Actuators) -> tuple[np.ndarray, ...]
     return half[:, 0] * q_max, half[:, 1] * q_max, t_lo + half[:, 2] * (t_hi - t_lo)
 
 
-def from_setpoints(
-    supply_airflow_m3s: ArrayLike,
-    outdoor_airflow_m3s: ArrayLike,
-    supply_temp_c: ArrayLike,
-    limits: Actuators,
-) -> np.ndarray:
-    """The inverse of `to_setpoints`: logged setpoints as normalised actions (N, 3)."""
+def from_setpoints(setpoints: ArrayLike, limits: Actuators) -> np.ndarray:
+    """The inverse of `to_setpoints`: (N, 3) logged Q_sup, Q_out [m3/s], T_sup [degC] as
+    normalised actions (N, 3)."""
+    sp = np.asarray(setpoints, dtype=float).reshape(-1, N_ACTIONS)
     q_max = limits.supply_airflow_max_m3s
     t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
-    cols = (
-        np.asarray(supply_airflow_m3s, float) / q_max,
-        np.asarray(outdoor_airflow_m3s, float) / q_max,
-        (np.asarray(supply_temp_c, float) - t_lo) / (t_hi - t_lo),
-    )
-    return np.stack([2.0 * c - 1.0 for c in cols], axis=-1).reshape(-1, N_ACTIONS)
+    half = np.stack([sp[:, 0] / q_max, sp[:, 1] / q_max, (sp[:, 2] - t_lo) / (t_hi - t_lo)], -1)
+    return 2.0 * half - 1.0
 
 
 def _temp(t: ArrayLike) -> np.ndarray:

@@ -13,6 +13,16 @@ import pandas as pd
 
 from pipeline.constants import STEP_HOURS, STEPS_PER_DAY
 
+# Stated assumptions of the electric figures (the coil load is thermal):
+FAN_DESIGN_W = 250.0  # fan power at the design airflow (0.28 m3/s at ~500 Pa, 60 % efficiency)
+FAN_DESIGN_M3S = 0.28
+COP = 3.0  # coil heat delivered per unit of electricity, heating and cooling alike
+
+
+def fan_power_w(supply_airflow_m3s: np.ndarray) -> np.ndarray:
+    """Fan affinity (cube) law from the stated design point."""
+    return FAN_DESIGN_W * (np.asarray(supply_airflow_m3s, float) / FAN_DESIGN_M3S) ** 3
+
 
 def _summary(df: pd.DataFrame) -> dict[str, Any]:
     t = df["zone_temp_c"].to_numpy()
@@ -24,6 +34,7 @@ def _summary(df: pd.DataFrame) -> dict[str, Any]:
     heating_kwh = float(np.clip(coil, 0, None).sum() * STEP_HOURS / 1000.0)
     cooling_kwh = float(-np.clip(coil, None, 0).sum() * STEP_HOURS / 1000.0)
     fan_hours = float((df["supply_airflow_m3s"].to_numpy() > 0).sum() * STEP_HOURS)
+    fan_kwh = float(fan_power_w(df["supply_airflow_m3s"].to_numpy()).sum() * STEP_HOURS / 1000.0)
     return {
         "days": round(days, 2),
         "comfort_violation_ch_per_day": round(float(violation.sum() * STEP_HOURS / days), 4),
@@ -40,6 +51,8 @@ def _summary(df: pd.DataFrame) -> dict[str, Any]:
         "coil_cooling_kwh": round(cooling_kwh, 2),
         "peak_coil_load_kw": round(float(np.abs(coil).max() / 1000.0), 3),
         "fan_hours": round(fan_hours, 1),
+        "fan_energy_kwh": round(fan_kwh, 2),
+        "electric_kwh": round((heating_kwh + cooling_kwh) / COP + fan_kwh, 2),
         "mean_zone_temp_c": round(float(t.mean()), 2),
         "mean_outdoor_temp_c": round(float(df["outdoor_temp_c"].mean()), 2),
     }
@@ -53,6 +66,12 @@ def site_report(truth: pd.DataFrame) -> dict[str, Any]:
         {"month": m, **_summary(part)} for m, part in truth.groupby(month.to_numpy(), sort=True)
     ]
     return report
+
+
+def daily_report(truth: pd.DataFrame) -> list[dict[str, Any]]:
+    """The same figures per local calendar day."""
+    day = truth["local_time"].map(lambda t: t.date().isoformat())
+    return [{"date": d, **_summary(part)} for d, part in truth.groupby(day.to_numpy(), sort=True)]
 
 
 def report_markdown(report: dict[str, Any]) -> str:

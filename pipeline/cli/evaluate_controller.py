@@ -1,0 +1,50 @@
+"""`thermopilot evaluate-controller [--days N] [--seed S] [--json PATH]`: the state's agent (or
+one built for the seed) against the Guideline-36 baseline in closed loop on the virtual site."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from pipeline.cli.train_agent import agent_config
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "evaluate-controller",
+        help="closed-loop evaluation of the agent against the baseline on held-out days",
+    )
+    p.add_argument("--days", type=int, default=14, help="held-out days (default 14)")
+    p.add_argument("--seed", type=int, default=0, help="the agent's seed")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the evaluation JSON here")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipeline.cli import UsageError
+    from pipeline.cli.state_runs import RunFailed, materialize
+
+    if args.days < 1:
+        raise UsageError(f"--days must be >= 1, got {args.days}")
+    run_config = agent_config(args) | {"controller_evaluation": {"config": {"days": args.days}}}
+    try:
+        out = materialize("controller_evaluation", run_config)
+    except RunFailed as e:
+        print(f"thermopilot evaluate-controller: {e}", file=sys.stderr)
+        return 1
+    ev = out["values"]["controller_evaluation"]
+    ev = {**ev, "checks": {k: v for k, v in out["checks"].items() if k == "agent_keeps_comfort"}}
+    print(
+        f"{ev['days']} days from {ev['dates'][0]}: coil {ev['agent_coil_kwh']:.1f} kWh vs baseline "
+        f"{ev['baseline_coil_kwh']:.1f} (saving {ev['saving_fraction']:.1%}; vs economizer "
+        f"{ev['saving_fraction_vs_economizer']:.1%}), violation {ev['agent_violation_ch_per_day']:.3f} "
+        f"vs {ev['baseline_violation_ch_per_day']:.3f} degC*h/day, electric {ev['agent_electric_kwh']:.1f} "
+        f"vs {ev['baseline_electric_kwh']:.1f} kWh"
+    )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(ev, indent=1, default=str))
+    return 0

@@ -1,0 +1,79 @@
+"""Run assets of the Dagster code location from the command line, against the project's state:
+what is already materialised is re-used through the IO manager, what is missing is built.
+
+The CLI is an entry point like `pipeline/definitions.py`, so it may drive Dagster; the domain
+packages it calls never import Dagster (tests/test_house_rules.py).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from pipeline import paths
+
+
+def instance() -> Any:
+    """The instance of DAGSTER_HOME (default state/dagster_home, made on first use)."""
+    import dagster as dg
+
+    home = os.environ.get("DAGSTER_HOME") or str(paths.state_dir() / "dagster_home")
+    os.makedirs(home, exist_ok=True)
+    cfg = paths.PROJECT_ROOT / "config" / "dagster.yaml"
+    target = os.path.join(home, "dagster.yaml")
+    if not os.path.exists(target) and cfg.exists():
+        with open(target, "w") as f:
+            f.write(cfg.read_text())
+    os.environ["DAGSTER_HOME"] = home
+    return dg.DagsterInstance.get()
+
+
+def missing_selection(defs: Any, inst: Any, target: str) -> Any:
+    """`target`, plus every upstream asset never materialised and what lies between them."""
+    import dagster as dg
+
+    graph = defs.resolve_asset_graph()
+    up = dg.AssetSelection.assets(target).upstream().resolve(graph)
+    missing = [k for k in up if inst.get_latest_materialization_event(k) is None]
+    sel: Any = dg.AssetSelection.assets(target)
+    if missing:
+        between = (
+            dg.AssetSelection.assets(*missing).downstream()
+            & dg.AssetSelection.assets(target).upstream()
+        )
+        sel = sel | between
+    return sel
+
+
+def materialize(target: str, run_config: dict[str, Any]) -> dict[str, Any]:
+    """Materialise `target` (and what it misses); return the values handed on, by asset, and
+    the checks evaluated."""
+    import dagster as dg
+
+    from pipeline.definitions import defs as load_defs
+    from pipeline.defs.io_manager import JsonIOManager
+
+    defs = load_defs()
+    inst = instance()
+    sel = missing_selection(defs, inst, target)
+    keys = sel.resolve(defs.resolve_asset_graph())
+    ops = {name: v for name, v in run_config.items() if dg.AssetKey(name) in keys}
+    result = dg.materialize(
+        [*defs.assets, *defs.asset_checks],  # type: ignore[misc]
+        selection=sel,
+        instance=inst,
+        resources=defs.resources,
+        run_config={"ops": ops},
+        raise_on_error=False,
+    )
+    failed = [str(e.step_key) for e in result.all_events if e.is_step_failure]
+    if failed:
+        raise RunFailed(f"the run failed at {', '.join(failed)} (see the log above)")
+    io = JsonIOManager()
+    values = {k.to_user_string(): io.value(k) for k in keys if io.has(k)}
+    checks = {c.check_name: bool(c.passed) for c in result.get_asset_check_evaluations()}
+    return {"values": values, "checks": checks}
+
+
+class RunFailed(RuntimeError):
+    """An asset of the run failed: its log says why."""

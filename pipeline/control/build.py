@@ -1,0 +1,210 @@
+"""Build what control needs, cached by data hash and configuration, with no Dagster in sight:
+the ensemble of PI-ModNNs (each through the consistency gate), and the SAC agent."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.control.envs import EnvSource
+from pipeline.control.episodes import EpisodeData, episode_data
+from pipeline.control.refs import AgentRef, EnsembleRef, config_key
+from pipeline.control.reward import PRESETS, RewardTerms, term_scales
+from pipeline.control.sac import SacConfig, train_agent
+from pipeline.modnn.io import load_bundle, save_bundle
+from pipeline.modnn.train import ModelBundle
+from pipeline.modnn.windows import Spans
+from pipeline.site.config import SiteConfig
+
+Report = Callable[[str], None]
+
+
+def gate(metrics: dict[str, Any], mae_threshold_c: float) -> list[str]:
+    """Why a model may not drive an agent (empty: it may): the consistency report's checks."""
+    why = []
+    if metrics.get("trv_ch", 0) != 0:
+        why.append(f"TRV {metrics['trv_ch']:.3g} degC*h")
+    if metrics.get("wrong_sign_fraction") not in (0, 0.0, None):
+        why.append(f"wrong sign {metrics['wrong_sign_fraction']:.2%}")
+    if metrics.get("mae_c", 0) > mae_threshold_c:
+        why.append(f"MAE {metrics['mae_c']:.3f} > {mae_threshold_c} degC")
+    return why
+
+
+def build_ensemble(
+    clean: pd.DataFrame,
+    spans: Spans,
+    site: SiteConfig,
+    member0_dir: str,
+    member0_metrics: dict[str, Any],
+    members: int,
+    cache_dir: Path,
+    data_sha256: str,
+    report: Report = print,
+) -> EnsembleRef:
+    """Member 0 is the registered model; seeds 1..K-1 are trained with its configuration and
+    kept only if they pass the same gate. Cached under `cache_dir/<key>/seed<s>`."""
+    from pipeline.consistency.evaluate import evaluate
+    from pipeline.modnn.train import fit
+
+    base = load_bundle(member0_dir)
+    key = config_key(base.config.to_dict(), spans.to_dict(), data_sha256, members)
+    dirs, seeds, metrics, rejected = [member0_dir], [base.config.seed], [member0_metrics], []
+    for seed in range(base.config.seed + 1, base.config.seed + members):
+        where = cache_dir / key / f"seed{seed}"
+        meta = where / "metrics.json"
+        if meta.exists():
+            m = json.loads(meta.read_text())
+            report(f"ensemble member seed {seed}: cached")
+        else:
+            report(f"ensemble member seed {seed}: training")
+            result = fit(clean, spans, replace(base.config, seed=seed))
+            m = evaluate(result.bundle, clean, spans, site.model.load_levels_kw)
+            save_bundle(result.bundle, where)
+            meta.write_text(json.dumps(m, default=str))
+        why = gate(m, site.model.mae_threshold_c)
+        if why:
+            rejected.append({"seed": seed, "why": why})
+            continue
+        dirs.append(str(where))
+        seeds.append(seed)
+        metrics.append({k: m[k] for k in ("mae_c", "trv_ch", "wrong_sign_fraction")})
+    return EnsembleRef(dirs, seeds, metrics, rejected, key=key)
+
+
+def env_source(
+    clean: pd.DataFrame, spans: Spans, site: SiteConfig, ensemble: EnsembleRef, cfg: SacConfig
+) -> tuple[EnvSource, EpisodeData]:
+    data = episode_data(clean, spans, site)
+    bundles: list[ModelBundle] = [load_bundle(d) for d in ensemble.bundle_dirs[: cfg.ensemble]]
+    src = EnvSource(data, bundles, PRESETS[cfg.reward], cfg.penalty_per_f, cfg.action_support)
+    return src, data
+
+
+def policy_term_scales(
+    policy: Callable[[np.ndarray], np.ndarray], source: EnvSource, episodes: int = 16, seed: int = 1
+) -> dict[str, float]:
+    """Mean |r * l| per reward term over episodes of `policy` inside the model."""
+    core = source.core(episodes, seed)
+    obs = core.reset()
+    parts: list[RewardTerms] = []
+    done = False
+    while not done:
+        out = core.step(policy(obs))
+        parts.append(out.terms)
+        obs, done = out.obs, out.truncated
+    stacked = RewardTerms(
+        *[np.concatenate([getattr(p, f) for p in parts]) for f in RewardTerms.__dataclass_fields__]
+    )
+    return term_scales(stacked)
+
+
+def measured_term_scales(data: EpisodeData, source: EnvSource) -> dict[str, float]:
+    """The same table on the logged (baseline) operation of the train span."""
+    from pipeline.control.core import step_reward
+    from pipeline.hvac import agent_io
+    from pipeline.modnn.windows import X
+
+    f, air = data.features, data.air_side
+    rows = np.arange(max(data.spans.train.start, 1), data.spans.train.stop - 1)
+    rows = rows[
+        np.isfinite(air[rows]).all(1)
+        & np.isfinite(air[rows - 1]).all(1)
+        & np.isfinite(f[rows + 1, X])
+    ]
+    limits = data.site.actuators
+    act = agent_io.from_setpoints(air[rows], limits)
+    prev = agent_io.from_setpoints(air[rows - 1], limits)
+    terms, _ = step_reward(
+        source.weights,
+        data.site,
+        act,
+        prev,
+        f[rows, X],
+        f[rows, 2],
+        data.local_hour[rows],
+        f[rows + 1, X],
+    )
+    return term_scales(terms)
+
+
+def build_agent(
+    clean: pd.DataFrame,
+    spans: Spans,
+    site: SiteConfig,
+    ensemble: EnsembleRef,
+    cfg: SacConfig,
+    cache_dir: Path,
+    data_sha256: str,
+    report: Report = print,
+) -> AgentRef:
+    """Train SAC in the ensemble (or reuse the cached agent of the same inputs)."""
+    key = config_key(cfg.to_dict(), ensemble.key, ensemble.seeds, spans.to_dict(), data_sha256)
+    where = cache_dir / key
+    meta = where / "agent.json"
+    if meta.exists():
+        report(f"sac_agent: cached ({where})")
+        return replace(AgentRef.from_dict(json.loads(meta.read_text())), cached=True)
+    source, data = env_source(clean, spans, site, ensemble, cfg)
+    report(
+        f"sac_agent: {cfg.timesteps} transitions in {cfg.num_envs} envs, {len(data.starts)} start days"
+    )
+    t0 = time.perf_counter()
+    agent, curve = train_agent(source, cfg, report=lambda row: report(_progress(row, cfg)))
+    seconds = time.perf_counter() - t0
+    where.mkdir(parents=True, exist_ok=True)
+    agent.save(where / "agent.zip")
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return agent.predict(obs, deterministic=True)[0]
+
+    scales = {
+        "baseline": measured_term_scales(data, source),
+        "agent": policy_term_scales(policy, source),
+    }
+    ref = AgentRef(
+        path=str(where / "agent.zip"),
+        key=key,
+        config=cfg.to_dict(),
+        reward_weights=source.weights.to_dict(),
+        curve=curve,
+        term_scales=scales,
+        train_seconds=round(seconds, 1),
+    )
+    meta.write_text(json.dumps(ref.to_dict(), indent=1, default=str))
+    return ref
+
+
+def remember_run(ref: AgentRef, run_id: str) -> AgentRef:
+    """Record the MLflow run an agent was logged in, so a cache hit logs no second run."""
+    ref = replace(ref, mlflow_run_id=run_id)
+    meta = Path(ref.path).with_name("agent.json")
+    meta.write_text(json.dumps(replace(ref, cached=False).to_dict(), indent=1, default=str))
+    return ref
+
+
+def _progress(row: dict[str, Any], cfg: SacConfig) -> str:
+    pct = 100.0 * row["timesteps"] / cfg.timesteps
+    return (
+        f"sac_agent: {row['timesteps']}/{cfg.timesteps} transitions ({pct:.0f} %), "
+        f"{row['updates']} updates, {row['seconds']:.0f} s, episode reward {row['episode_reward']:.1f}"
+    )
+
+
+def load_policy(ref: AgentRef) -> Callable[[np.ndarray], np.ndarray]:
+    from stable_baselines3 import SAC
+
+    agent = SAC.load(ref.path, device="cpu")
+    return lambda obs: agent.predict(obs, deterministic=True)[0]
+
+
+def remove_cache(cache_dir: Path) -> None:
+    shutil.rmtree(cache_dir, ignore_errors=True)

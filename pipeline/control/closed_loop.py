@@ -1,0 +1,271 @@
+"""Closed-loop evaluation: the agent and the Guideline-36 baseline (economizer off and on) run the
+EnergyPlus virtual site over the same held-out days, with the data's weather and the gains of
+the regime trained on. The only module of `control/` that imports the simulator.
+
+KPIs come from `virtual_site.report` (one definition): coil energy, comfort violation
+(degC*h/day, BOPTEST's tdis in K*h), peak coil load, fan energy (cube law, stated design point),
+electric total (coil over a stated COP plus fan), and the smoothness of the actions. The same
+controllers also run inside the learned model over the same days (`model_gap`), and days whose
+outdoor temperature leaves the training days' range are reported apart (`generalisation`).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from pipeline.constants import STEPS_PER_DAY
+from pipeline.hvac import agent_io
+from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side
+from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
+from pipeline.hvac.comfort import bounds_array, local_hour, occupied_array
+from pipeline.hvac.policy_controller import Policy, PolicyController
+from pipeline.modnn.stepper import ZoneStepper
+from pipeline.modnn.train import ModelBundle
+from pipeline.modnn.windows import FEATURES, Spans, X
+from pipeline.site.config import SiteConfig
+from pipeline.virtual_site.gains import GainsConfig, OfficeGains
+from pipeline.virtual_site.report import (
+    COP,
+    FAN_DESIGN_M3S,
+    FAN_DESIGN_W,
+    daily_report,
+    site_report,
+)
+from pipeline.virtual_site.simulate import run_closed_loop
+
+CONTROLLERS = ("agent", "baseline", "baseline_economizer")
+KPI_KEYS = (
+    "coil_energy_kwh",
+    "comfort_violation_ch_per_day",
+    "peak_coil_load_kw",
+    "fan_energy_kwh",
+    "electric_kwh",
+    "fan_hours",
+)
+
+
+@dataclass(frozen=True)
+class EvaluationPlan:
+    start: dt.date  # first local day
+    days: int
+    weather: str = "dulles"
+    regime_change: dt.date | None = None  # the gains of the regime trained on
+    gains_seed: int = 0  # the virtual site's seed: the same people on the same days
+
+    @property
+    def dates(self) -> list[str]:
+        return [(self.start + dt.timedelta(days=i)).isoformat() for i in range(self.days)]
+
+
+def first_test_day(spans: Spans, tz: str) -> dt.date:
+    """The first local midnight at or after the start of the test span."""
+    local = spans.test.start_ts.tz_convert(tz)
+    day = local.date()
+    return day if (local.hour, local.minute) == (0, 0) else day + dt.timedelta(days=1)
+
+
+def baselines(site: SiteConfig) -> dict[str, Controller]:
+    def g36(economizer: bool) -> Controller:
+        return Guideline36Baseline(
+            BaselineSettings(comfort=site.comfort, limits=site.actuators, economizer=economizer)
+        )
+
+    return {"baseline": g36(False), "baseline_economizer": g36(True)}
+
+
+def run_on_site(controller: Controller, site: SiteConfig, plan: EvaluationPlan) -> pd.DataFrame:
+    gains = OfficeGains(GainsConfig(regime_change=plan.regime_change), seed=plan.gains_seed)
+    return run_closed_loop(
+        controller,
+        start=plan.start,
+        days=plan.days,
+        weather=plan.weather,
+        gains=gains,
+        comfort=site.comfort,
+        limits=site.actuators,
+    )
+
+
+def smoothness(truth: pd.DataFrame, site: SiteConfig) -> float:
+    """Mean of sum |a_t - a_{t-1}| in normalised actions (the reward's l_r)."""
+    cols = ["supply_airflow_m3s", "outdoor_airflow_m3s", "supply_temp_c"]
+    a = agent_io.from_setpoints(truth[cols].to_numpy(float), site.actuators)
+    return float(np.abs(np.diff(a, axis=0)).sum(axis=1).mean()) if len(a) > 1 else 0.0
+
+
+def kpis(truth: pd.DataFrame, site: SiteConfig) -> dict[str, Any]:
+    rep = site_report(truth)
+    out = {k: rep[k] for k in KPI_KEYS}
+    out["smoothness"] = round(smoothness(truth, site), 4)
+    out["tdis_kh"] = round(rep["comfort_violation_ch_per_day"] * rep["days"], 3)
+    return out
+
+
+def rollout_in_model(
+    controller: Controller,
+    bundle: ModelBundle,
+    history: np.ndarray,
+    truth: pd.DataFrame,
+    site: SiteConfig,
+) -> pd.DataFrame:
+    """The controller inside the learned model over the days of `truth` (its weather and
+    occupancy), from the measured `history` (E rows up to the first day's midnight)."""
+    stepper = ZoneStepper(bundle)
+    hours = truth["local_time"].map(local_hour).to_numpy(float)
+    angle = 2 * np.pi * hours / 24
+    w = np.stack(
+        [
+            truth["outdoor_temp_c"],
+            truth["solar_w_m2"],
+            truth["occupancy"],
+            np.sin(angle),
+            np.cos(angle),
+        ],
+        axis=-1,
+    ).astype(np.float32)
+    state = stepper.precompute(
+        stepper.begin(torch.from_numpy(history[None]).float()), torch.from_numpy(w[None])
+    )
+    temp = float(history[-1, X])
+    low, high = bounds_array(hours, site.comfort)
+    occupied = occupied_array(hours, site.comfort)
+    rows = []
+    for k, now in enumerate(truth["local_time"]):
+        obs = SiteObservation(now, temp, float(w[k, 0]), float(w[k, 1]), int(w[k, 2]))
+        action: AhuAction = controller.act(obs)
+        air = air_side(action, temp, obs.outdoor_temp_c)
+        state, nxt = stepper.step(
+            state, torch.tensor([air.zone_load_w]), torch.from_numpy(w[k : k + 1])
+        )
+        rows.append(
+            {
+                "local_time": now,
+                "zone_temp_c": temp,
+                "outdoor_temp_c": obs.outdoor_temp_c,
+                "supply_airflow_m3s": action.supply_airflow_m3s,
+                "outdoor_airflow_m3s": action.outdoor_airflow_m3s,
+                "supply_temp_c": action.supply_temp_c,
+                "coil_load_w": air.coil_load_w,
+                "low_c": low[k],
+                "high_c": high[k],
+                "occupied": bool(occupied[k]),
+            }
+        )
+        temp = float(nxt[0])
+    return pd.DataFrame(rows)
+
+
+def history_before(clean: pd.DataFrame, start: dt.date, tz: str, encoder_len: int) -> np.ndarray:
+    ts = pd.DatetimeIndex(pd.to_datetime(clean["ts_utc"], utc=True))
+    midnight = pd.Timestamp(start).tz_localize(tz).tz_convert("UTC")
+    r0 = int(ts.searchsorted(midnight))
+    if r0 >= len(clean) or ts[r0] != midnight or r0 < encoder_len - 1:
+        raise ValueError(f"no measured history in the clean table up to {midnight} for the model")
+    return clean[list(FEATURES)].to_numpy(float)[r0 - encoder_len + 1 : r0 + 1]
+
+
+def _saving(agent: float, other: float) -> float:
+    return round(1.0 - agent / other, 4) if other > 0 else 0.0
+
+
+def _local_days(df: pd.DataFrame) -> np.ndarray:
+    return df["local_time"].map(lambda t: t.date().isoformat()).to_numpy()
+
+
+def generalisation(
+    runs: dict[str, pd.DataFrame], site: SiteConfig, train_range_c: tuple[float, float]
+) -> dict[str, Any]:
+    """The days whose outdoor temperature leaves the range of the training episodes: does the
+    agent still keep comfort there (guideline step 4)?"""
+    lo, hi = train_range_c
+    agent = runs["agent"]
+    outside = sorted(
+        str(d)
+        for d, g in agent.groupby(_local_days(agent))["outdoor_temp_c"]
+        if g.min() < lo or g.max() > hi
+    )
+    block: dict[str, Any] = {
+        "train_outdoor_range_c": [round(lo, 2), round(hi, 2)],
+        "days_outside": outside,
+    }
+    if not outside:
+        return block | {"status": "no days outside the training range"}
+    sel = {k: df[np.isin(_local_days(df), outside)] for k, df in runs.items()}
+    a, b = kpis(sel["agent"], site), kpis(sel["baseline"], site)
+    ok = a["comfort_violation_ch_per_day"] <= max(b["comfort_violation_ch_per_day"], 0.10)
+    return block | {
+        "agent": a,
+        "baseline": b,
+        "saving_fraction": _saving(a["coil_energy_kwh"], b["coil_energy_kwh"]),
+        "status": "pass" if ok else "fail",
+    }
+
+
+def evaluate_agent(
+    policy: Policy,
+    bundle: ModelBundle,
+    clean: pd.DataFrame,
+    site: SiteConfig,
+    plan: EvaluationPlan,
+    train_range_c: tuple[float, float],
+) -> dict[str, Any]:
+    """The evaluate-controller JSON contract (see the README)."""
+    controllers: dict[str, Any] = {
+        "agent": lambda: PolicyController(policy, site.comfort, site.actuators)
+    }
+    controllers |= {k: (lambda c=c: c) for k, c in baselines(site).items()}
+    runs = {name: run_on_site(make(), site, plan) for name, make in controllers.items()}
+    k = {name: kpis(df, site) for name, df in runs.items()}
+    history = history_before(clean, plan.start, site.site.timezone, bundle.config.encoder_len)
+    in_model = {
+        name: kpis(rollout_in_model(make(), bundle, history, runs[name], site), site)
+        for name, make in controllers.items()
+        if name != "baseline_economizer"
+    }
+    a, b, e = k["agent"], k["baseline"], k["baseline_economizer"]
+    per_day = _per_day(runs)
+    return {
+        "days": plan.days,
+        "dates": plan.dates,
+        "saving_fraction": _saving(a["coil_energy_kwh"], b["coil_energy_kwh"]),
+        "agent_violation_ch_per_day": a["comfort_violation_ch_per_day"],
+        "baseline_violation_ch_per_day": b["comfort_violation_ch_per_day"],
+        "agent_coil_kwh": a["coil_energy_kwh"],
+        "baseline_coil_kwh": b["coil_energy_kwh"],
+        "agent_peak_kw": a["peak_coil_load_kw"],
+        "baseline_peak_kw": b["peak_coil_load_kw"],
+        "saving_fraction_vs_economizer": _saving(a["coil_energy_kwh"], e["coil_energy_kwh"]),
+        "economizer_coil_kwh": e["coil_energy_kwh"],
+        "economizer_violation_ch_per_day": e["comfort_violation_ch_per_day"],
+        "agent_fan_kwh": a["fan_energy_kwh"],
+        "baseline_fan_kwh": b["fan_energy_kwh"],
+        "agent_electric_kwh": a["electric_kwh"],
+        "baseline_electric_kwh": b["electric_kwh"],
+        "electric_saving_fraction": _saving(a["electric_kwh"], b["electric_kwh"]),
+        "kpis": k,
+        "model_gap": {"in_model": in_model, "on_site": {n: k[n] for n in in_model}},
+        "generalisation": generalisation(runs, site, train_range_c),
+        "per_day": per_day,
+        "assumptions": {"fan_design_w": FAN_DESIGN_W, "fan_design_m3s": FAN_DESIGN_M3S, "cop": COP},
+        "steps_per_day": STEPS_PER_DAY,
+    }
+
+
+def _per_day(runs: dict[str, pd.DataFrame]) -> list[dict[str, Any]]:
+    daily = {name: daily_report(df) for name, df in runs.items()}
+    out = []
+    for i, a in enumerate(daily["agent"]):
+        row: dict[str, Any] = {"date": a["date"]}
+        for name in CONTROLLERS:
+            d = daily[name][i]
+            row[f"{name}_coil_kwh"] = d["coil_energy_kwh"]
+            row[f"{name}_violation_ch"] = d["comfort_violation_ch_per_day"]
+            row[f"{name}_peak_kw"] = d["peak_coil_load_kw"]
+        out.append(row)
+    return out

@@ -1,0 +1,177 @@
+"""The batched environment core: N zones stepped together inside an ensemble of PI-ModNNs.
+
+One vector step is a few numpy and torch calls for all N envs (no Python loop over envs):
+actions [-1, 1]^3 -> setpoints -> the site's clip (Table 2, Q_out <= Q_sup, minimum outdoor air
+while occupied) -> zone load u = rho c_p Q_sup (T_sup - T_zone) -> every ensemble member's next
+temperature from the same state -> the episode's member gives the next state, the members'
+spread is the exploitation guard (reward minus lambda x spread, in degF like l_s).
+
+All N episodes start and end together (192 steps from local midnight), so a reset re-draws all
+of them: the start days and which member is the dynamics of each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from pipeline.constants import STEP_HOURS
+from pipeline.control.episodes import EPISODE_STEPS, EpisodeData
+from pipeline.control.reward import DEFAULT, F_PER_K, RewardTerms, RewardWeights, reward_terms
+from pipeline.hvac import agent_io
+from pipeline.hvac.ahu import clip_arrays, mixed_temp_c, supply_load_w
+from pipeline.hvac.comfort import bounds_array, occupied_array
+from pipeline.modnn.stepper import StepState, ZoneStepper
+from pipeline.modnn.train import ModelBundle
+from pipeline.modnn.windows import X
+from pipeline.site.config import SiteConfig
+
+
+@dataclass(frozen=True)
+class AirSide:
+    wanted: tuple[np.ndarray, np.ndarray, np.ndarray]  # setpoints the action asked for
+    applied: tuple[np.ndarray, np.ndarray, np.ndarray]  # after the clip
+    coil_load_w: np.ndarray
+    zone_load_w: np.ndarray
+
+
+def apply_action(
+    action: np.ndarray, site: SiteConfig, temp_c: np.ndarray, t_out_c: np.ndarray, hour: np.ndarray
+) -> AirSide:
+    limits = site.actuators
+    wanted = agent_io.to_setpoints(action, limits)
+    applied = clip_arrays(*wanted, limits, occupied_array(hour, site.comfort), min_outdoor_air=True)
+    q_sup, q_out, t_sup = applied
+    t_mix = mixed_temp_c(q_sup, q_out, temp_c, t_out_c)
+    return AirSide(
+        wanted, applied, supply_load_w(q_sup, t_sup, t_mix), supply_load_w(q_sup, t_sup, temp_c)
+    )
+
+
+def step_reward(
+    weights: RewardWeights,
+    site: SiteConfig,
+    action: np.ndarray,
+    prev_action: np.ndarray,
+    temp_c: np.ndarray,
+    t_out_c: np.ndarray,
+    hour: np.ndarray,
+    next_temp_c: np.ndarray,
+    air: AirSide | None = None,
+) -> tuple[RewardTerms, AirSide]:
+    """Eq 10 for one step: the next temperature against the bounds of the next step's time."""
+    air = air or apply_action(action, site, temp_c, t_out_c, hour)
+    low, high = bounds_array((hour + STEP_HOURS) % 24.0, site.comfort)
+    terms = reward_terms(
+        weights,
+        temp_c=next_temp_c,
+        low_c=low,
+        high_c=high,
+        wanted=air.wanted,
+        applied=air.applied,
+        coil_load_w=air.coil_load_w,
+        action=action,
+        prev_action=prev_action,
+    )
+    return terms, air
+
+
+@dataclass
+class StepOutput:
+    obs: np.ndarray
+    reward: np.ndarray
+    truncated: bool
+    terms: RewardTerms
+    air: AirSide
+    spread_c: np.ndarray
+    next_temp_c: np.ndarray
+
+
+@dataclass
+class ZoneCore:
+    data: EpisodeData
+    bundles: list[ModelBundle]
+    num_envs: int = 1
+    weights: RewardWeights = DEFAULT
+    penalty_per_f: float = 0.0  # lambda: reward cost per degF of ensemble spread
+    action_support: bool = False  # hold actions inside the logged data's range
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.bundles:
+            raise ValueError("the environment needs at least one PI-ModNN")
+        self.steppers = [ZoneStepper(b) for b in self.bundles]
+        self.rng = np.random.default_rng(self.seed)
+        self.support = self._support() if self.action_support else None
+        self.t = 0
+        self.starts = np.zeros(self.num_envs, dtype=np.int64)
+
+    def _support(self) -> tuple[np.ndarray, np.ndarray]:
+        air = self.data.air_side[self.data.spans.train.start : self.data.spans.train.stop]
+        a = agent_io.from_setpoints(air[np.isfinite(air).all(1)], self.data.site.actuators)
+        return np.clip(a.min(0), -1, 1), np.clip(a.max(0), -1, 1)
+
+    def seed_rng(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> np.ndarray:
+        d = self.data
+        self.starts = self.rng.choice(d.starts, size=self.num_envs)
+        self.member = self.rng.integers(len(self.steppers), size=self.num_envs)
+        history = torch.from_numpy(d.history(self.starts))
+        future = torch.from_numpy(d.episode_disturbances(self.starts))
+        self.states: list[StepState] = [
+            s.precompute(s.begin(history), future) for s in self.steppers
+        ]
+        self.t = 0
+        self.temp = d.features[self.starts, X].astype(float)
+        logged = d.air_side[self.starts - 1]
+        prev = agent_io.from_setpoints(logged, d.site.actuators)
+        self.prev_action = np.where(np.isfinite(prev), np.clip(prev, -1, 1), 0.0)
+        return self._obs(self.starts)
+
+    def _obs(self, rows: np.ndarray) -> np.ndarray:
+        w = self.data.disturbances[rows]
+        return agent_io.observation(
+            self.temp,
+            w[:, 0],
+            w[:, 1],
+            w[:, 2],
+            self.data.local_hour[rows],
+            self.prev_action,
+            self.data.site.comfort,
+        )
+
+    def _predict(self, u_w: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """(K, N) next temperature of every member from the current temperature."""
+        u, wt, temp = (torch.from_numpy(np.asarray(v, np.float32)) for v in (u_w, w, self.temp))
+        preds = []
+        for k, stepper in enumerate(self.steppers):
+            state = stepper.set_temp_c(self.states[k], temp)
+            self.states[k], p = stepper.step(state, u, wt)
+            preds.append(p.numpy().astype(float))
+        return np.stack(preds)
+
+    def step(self, action: np.ndarray) -> StepOutput:
+        a = np.clip(np.asarray(action, dtype=float).reshape(self.num_envs, -1), -1.0, 1.0)
+        if self.support is not None:
+            a = np.clip(a, *self.support)
+        rows = self.starts + self.t
+        d = self.data
+        hour, w = d.local_hour[rows], d.disturbances[rows]
+        air = apply_action(a, d.site, self.temp, w[:, 0], hour)
+        preds = self._predict(air.zone_load_w, w)
+        nxt = preds[self.member, np.arange(self.num_envs)]
+        spread = preds.max(0) - preds.min(0)
+        terms, _ = step_reward(
+            self.weights, d.site, a, self.prev_action, self.temp, w[:, 0], hour, nxt, air
+        )
+        reward = terms.total - self.penalty_per_f * spread * F_PER_K
+        self.t += 1
+        self.temp, self.prev_action = nxt, a
+        obs = self._obs(self.starts + self.t)
+        return StepOutput(
+            obs, reward.astype(np.float32), self.t >= EPISODE_STEPS, terms, air, spread, nxt
+        )

@@ -1,0 +1,139 @@
+"""What the environment replays: the clean table of one regime as arrays, the episode starts
+(local midnights of the train and validation spans), and the measured transitions of the train
+span for the hybrid replay buffer.
+
+Episodes are `EPISODE_STEPS` (two days) long and start at local midnight. Each needs the
+encoder's `encoder_len` measured rows before it in the same segment (no regime change, no long
+gap) and must end inside the validation span, so no episode touches the test span that the
+closed-loop evaluation uses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from pipeline.constants import STEPS_PER_DAY
+from pipeline.control.reward import RewardWeights
+from pipeline.hvac import agent_io
+from pipeline.modnn.windows import FEATURES, W_SLICE, Spans, X, segment_ids
+from pipeline.site.config import SiteConfig
+
+EPISODE_STEPS = 2 * STEPS_PER_DAY  # paper Table A2: 2-day episodes
+AIR_SIDE = ("supply_airflow_m3s", "outdoor_airflow_m3s", "supply_temp_c")
+
+
+@dataclass(frozen=True)
+class EpisodeData:
+    site: SiteConfig
+    features: np.ndarray  # (R, len(FEATURES)) physical units
+    local_hour: np.ndarray  # (R,) hours on the site's wall clock
+    ts_utc: pd.DatetimeIndex
+    starts: np.ndarray  # rows where an episode may start
+    air_side: np.ndarray  # (R, 3) logged Q_sup, Q_out, T_sup (NaN where not logged)
+    encoder_len: int
+    spans: Spans
+
+    @property
+    def disturbances(self) -> np.ndarray:
+        return self.features[:, W_SLICE]
+
+    def history(self, starts: np.ndarray) -> np.ndarray:
+        """(N, encoder_len, F): the measured rows up to and including each start."""
+        e = self.encoder_len
+        idx = starts[:, None] + np.arange(-e + 1, 1)[None, :]
+        return self.features[idx]
+
+    def episode_disturbances(self, starts: np.ndarray, steps: int = EPISODE_STEPS) -> np.ndarray:
+        return self.disturbances[starts[:, None] + np.arange(steps)[None, :]]
+
+    def start_days(self) -> list[str]:
+        """Local dates of the possible episode starts (to show they avoid the test span)."""
+        local = self.ts_utc.tz_convert(self.site.tz)
+        return sorted({str(local[s].date()) for s in self.starts})
+
+
+def local_hours(ts_utc: pd.DatetimeIndex, tz: str) -> np.ndarray:
+    local = ts_utc.tz_convert(tz)
+    return (local.hour + local.minute / 60.0).to_numpy(dtype=float)
+
+
+def episode_starts(
+    clean: pd.DataFrame, spans: Spans, hours: np.ndarray, encoder_len: int, steps: int
+) -> np.ndarray:
+    """Local midnights whose history and whole episode lie in one segment inside train..val."""
+    seg = segment_ids(clean)
+    rows = np.arange(len(clean))
+    first, last = rows - encoder_len + 1, rows + steps
+    ok = np.isclose(hours, 0.0) & (first >= 0) & (last < len(clean))
+    ok &= (rows >= spans.train.start) & (last <= spans.val.stop)
+    ok[ok] &= (seg[first[ok]] == seg[rows[ok]]) & (seg[last[ok]] == seg[rows[ok]])
+    ok[ok] &= seg[rows[ok]] >= 0
+    return rows[ok]
+
+
+def episode_data(
+    clean: pd.DataFrame, spans: Spans, site: SiteConfig, encoder_len: int = STEPS_PER_DAY
+) -> EpisodeData:
+    ts = pd.DatetimeIndex(pd.to_datetime(clean["ts_utc"], utc=True))
+    hours = local_hours(ts, site.site.timezone)
+    starts = episode_starts(clean, spans, hours, encoder_len, EPISODE_STEPS)
+    if len(starts) == 0:
+        raise ValueError(
+            "no episode fits: need local midnights with a day of history and two days of data "
+            f"before the end of the validation span ({spans.val.stop_ts})"
+        )
+    air = np.stack(
+        [clean[c].to_numpy(float) if c in clean else np.full(len(clean), np.nan) for c in AIR_SIDE],
+        axis=-1,
+    )
+    return EpisodeData(
+        site=site,
+        features=clean[list(FEATURES)].to_numpy(dtype=float),
+        local_hour=hours,
+        ts_utc=ts,
+        starts=starts,
+        air_side=air,
+        encoder_len=encoder_len,
+        spans=spans,
+    )
+
+
+@dataclass(frozen=True)
+class MeasuredTransitions:
+    """(obs, action, reward, next_obs) of the logged operation, in the agent's units."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_obs: np.ndarray
+
+
+def measured_transitions(data: EpisodeData, weights: RewardWeights) -> MeasuredTransitions:
+    """The train span's logged steps as transitions: logged air side as actions (clipped to
+    [-1, 1] as the policy's are), the measured next temperature, the same reward."""
+    from pipeline.control.core import step_reward  # the one reward of the environment
+
+    lo, hi = data.spans.train.start, data.spans.train.stop - 1
+    rows = np.arange(max(lo, 1), hi)
+    f, air = data.features, data.air_side
+    ok = np.isfinite(f[rows]).all(1) & np.isfinite(f[rows + 1, X]) & np.isfinite(air[rows]).all(1)
+    ok &= np.isfinite(air[rows - 1]).all(1)
+    rows = rows[ok]
+    limits, comfort = data.site.actuators, data.site.comfort
+    act = np.clip(agent_io.from_setpoints(air[rows], limits), -1.0, 1.0)
+    prev = np.clip(agent_io.from_setpoints(air[rows - 1], limits), -1.0, 1.0)
+    w = f[rows, W_SLICE]
+    obs = agent_io.observation(
+        f[rows, X], w[:, 0], w[:, 1], w[:, 2], data.local_hour[rows], prev, comfort
+    )
+    w1 = f[rows + 1, W_SLICE]
+    nxt = agent_io.observation(
+        f[rows + 1, X], w1[:, 0], w1[:, 1], w1[:, 2], data.local_hour[rows + 1], act, comfort
+    )
+    rewards = step_reward(
+        weights, data.site, act, prev, f[rows, X], w[:, 0], data.local_hour[rows], f[rows + 1, X]
+    )[0].total
+    return MeasuredTransitions(obs, act.astype(np.float32), rewards.astype(np.float32), nxt)

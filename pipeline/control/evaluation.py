@@ -1,0 +1,128 @@
+"""The evaluation of a trained agent from the pipeline's state: which days, which gains, the
+JSON contract of `thermopilot evaluate-controller`, and the report page (the paper's Figures
+11-13 in spirit: temperatures against the bounds, coil load, daily energy bars)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline import plots
+from pipeline.control.closed_loop import EvaluationPlan, evaluate_agent, first_test_day
+from pipeline.control.refs import AgentRef, EnsembleRef
+from pipeline.modnn.windows import RegimeWindows
+from pipeline.site.config import SiteConfig
+
+
+def comfort_limit(evaluation: dict[str, Any], site: SiteConfig) -> float:
+    """The comfort rule: at most max(baseline, [control] max_violation_ch_per_day)."""
+    return max(evaluation["baseline_violation_ch_per_day"], site.control.max_violation_ch_per_day)
+
+
+def regime_start(site: SiteConfig, regime: str) -> dt.date | None:
+    """The virtual site's gains switch at the regime's declared start (None: never)."""
+    for r in site.regimes:
+        if r.name == regime:
+            return r.start_date.date()
+    return None
+
+
+def plan_for(rw: RegimeWindows, site: SiteConfig, days: int, weather: str) -> EvaluationPlan:
+    return EvaluationPlan(
+        start=first_test_day(rw.spans, site.site.timezone),
+        days=days,
+        weather=weather,
+        regime_change=regime_start(site, rw.regime),
+    )
+
+
+def training_range(clean: pd.DataFrame, rw: RegimeWindows) -> tuple[float, float]:
+    """Outdoor temperatures the agent's episodes saw (train and validation spans)."""
+    rows = clean.iloc[rw.spans.train.start : rw.spans.val.stop]["outdoor_temp_c"]
+    return float(rows.min()), float(rows.max())
+
+
+def evaluate_state(
+    clean: pd.DataFrame,
+    rw: RegimeWindows,
+    site: SiteConfig,
+    ensemble: EnsembleRef,
+    agent: AgentRef,
+    days: int,
+    weather: str,
+    out_dir: Path,
+) -> tuple[dict[str, Any], str]:
+    from pipeline.control.build import load_policy
+    from pipeline.modnn.io import load_bundle
+
+    plan = plan_for(rw, site, days, weather)
+    out = evaluate_agent(
+        load_policy(agent),
+        load_bundle(ensemble.bundle_dirs[0]),
+        clean,
+        site,
+        plan,
+        training_range(clean, rw),
+    )
+    out["comfort_limit_ch_per_day"] = comfort_limit(out, site)
+    out["agent"] = {"key": agent.key, "config": agent.config}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "evaluation.json").write_text(json.dumps(out, indent=1, default=str))
+    png = plots.save_png(daily_energy_png(out), out_dir / "daily_energy.png")
+    md = report_markdown(out) + "\n\n" + plots.markdown_image(png.read_bytes(), "daily coil energy")
+    (out_dir / "evaluation.md").write_text(
+        report_markdown(out) + "\n\n![daily coil energy](daily_energy.png)\n"
+    )
+    return out, md
+
+
+def daily_energy_png(out: dict[str, Any]) -> bytes:
+    days = pd.DataFrame(out["per_day"])
+    fig, ax = plots.figure(10, 3.0, rows=2)
+    x = np.arange(len(days))
+    for i, (name, color) in enumerate(
+        (("baseline", "tab:gray"), ("baseline_economizer", "tab:blue"), ("agent", "tab:red"))
+    ):
+        ax[0, 0].bar(x + (i - 1) * 0.27, days[f"{name}_coil_kwh"], 0.27, color=color, label=name)
+        ax[1, 0].bar(x + (i - 1) * 0.27, days[f"{name}_violation_ch"], 0.27, color=color)
+    ax[0, 0].set_ylabel("coil energy [kWh/day]")
+    ax[0, 0].legend(fontsize=8)
+    ax[1, 0].set_ylabel("violation [°C·h/day]")
+    ax[1, 0].set_xticks(x, [d[5:] for d in days["date"]], rotation=45, fontsize=7)
+    return plots.png_bytes(fig)
+
+
+def report_markdown(out: dict[str, Any]) -> str:
+    k = out["kpis"]
+    rows = [
+        f"| {name} | {v['coil_energy_kwh']:.1f} | {v['comfort_violation_ch_per_day']:.3f} | "
+        f"{v['peak_coil_load_kw']:.2f} | {v['fan_energy_kwh']:.1f} | {v['electric_kwh']:.1f} | "
+        f"{v['smoothness']:.3f} |"
+        for name, v in k.items()
+    ]
+    gap = out["model_gap"]
+    return "\n".join(
+        [
+            f"# Closed loop on the virtual site, {out['dates'][0]} .. {out['dates'][-1]} ({out['days']} days)",
+            "",
+            f"- coil energy saving against the baseline: **{out['saving_fraction']:.1%}** "
+            f"(against the baseline with economizer: {out['saving_fraction_vs_economizer']:.1%}); "
+            f"electric (coil / COP {out['assumptions']['cop']:g} + fan): {out['electric_saving_fraction']:.1%}",
+            f"- comfort: agent {out['agent_violation_ch_per_day']:.3f} °C·h/day, limit "
+            f"{out['comfort_limit_ch_per_day']:.3f} (max of the baseline's and the site's rule)",
+            f"- inside the learned model: agent {gap['in_model']['agent']['coil_energy_kwh']:.1f} kWh at "
+            f"{gap['in_model']['agent']['comfort_violation_ch_per_day']:.3f} °C·h/day, baseline "
+            f"{gap['in_model']['baseline']['coil_energy_kwh']:.1f} kWh",
+            f"- generalisation (days outside the training outdoor range "
+            f"{out['generalisation']['train_outdoor_range_c']}): {out['generalisation']['status']}",
+            "",
+            "| controller | coil kWh | violation °C·h/day | peak kW | fan kWh | electric kWh | smoothness |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+            *rows,
+        ]
+    )

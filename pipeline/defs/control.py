@@ -1,0 +1,265 @@
+"""Control group: pimodnn_ensemble -> sac_agent -> controller_evaluation (closed loop on the
+virtual site against the Guideline-36 baseline), with the comfort rule as a blocking check."""
+
+from pathlib import Path
+from typing import Any
+
+import dagster as dg
+
+from pipeline import paths, plots
+from pipeline.control.refs import AgentRef, EnsembleRef
+from pipeline.defs.resources import MlflowResource
+from pipeline.defs.site_resource import SiteResource
+from pipeline.modnn.model_ref import ModelRef
+from pipeline.modnn.windows import RegimeWindows
+from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+
+
+def _control_dir(site: str, *parts: str) -> Path:
+    p = paths.state_dir().joinpath("control", site, *parts)
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _clean(table: CleanTable) -> Any:
+    try:
+        return table.load()
+    except CleanTableChanged as e:
+        raise dg.Failure(str(e)) from e
+
+
+class EnsembleConfig(dg.Config):
+    members: int = 3  # PI-ModNNs (seeds); member 0 is pimodnn_model
+    allow_failed_model: bool = False  # train on a model whose consistency report failed
+
+
+@dg.asset(
+    group_name="control",
+    kinds={"pytorch"},
+    description="The PI-ModNNs the agent trains in: the registered model plus seeds, each "
+    "through the consistency gate (TRV 0, no wrong sign, MAE under the site's threshold). "
+    "Cached by data hash and configuration.",
+)
+def pimodnn_ensemble(
+    context: dg.AssetExecutionContext,
+    config: EnsembleConfig,
+    site: SiteResource,
+    clean_15min: CleanTable,
+    regime_windows: RegimeWindows,
+    pimodnn_model: ModelRef,
+    consistency_report: dict[str, Any],
+) -> dg.Output[EnsembleRef]:
+    from pipeline.control.build import build_ensemble, gate
+
+    cfg = site.load()
+    why = gate(consistency_report, cfg.model.mae_threshold_c)
+    if why and not config.allow_failed_model:
+        raise dg.Failure(
+            f"model version {pimodnn_model.version} failed its consistency report ({'; '.join(why)}): "
+            "no agent is trained in it (set allow_failed_model to override)"
+        )
+    ens = build_ensemble(
+        _clean(clean_15min),
+        regime_windows.spans,
+        cfg,
+        pimodnn_model.bundle_dir,
+        consistency_report,
+        config.members,
+        _control_dir(regime_windows.site, "ensemble"),
+        clean_15min.sha256,
+        report=context.log.info,
+    )
+    ens = EnsembleRef(**{**ens.to_dict(), "model_versions": [pimodnn_model.version]})
+    return dg.Output(
+        ens,
+        metadata={
+            "members": len(ens.bundle_dirs),
+            "seeds": dg.MetadataValue.json(ens.seeds),
+            "metrics": dg.MetadataValue.json(ens.metrics),
+            "rejected": dg.MetadataValue.json(ens.rejected),
+        },
+    )
+
+
+class AgentConfig(dg.Config):
+    """SAC settings (control/sac.py SacConfig); unset fields keep its defaults."""
+
+    timesteps: int | None = None
+    num_envs: int | None = None
+    gradient_steps: int | None = None
+    ensemble: int | None = None
+    penalty_per_f: float | None = None
+    measured_share: float | None = None
+    reward: str | None = None
+    seed: int = 0
+
+
+def sac_config(config: AgentConfig) -> Any:
+    from pipeline.control.sac import SacConfig
+
+    given = {k: v for k, v in config.model_dump().items() if v is not None}
+    return SacConfig(**given)
+
+
+def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: str) -> str:
+    client = mlflow.client()
+    with client.start_run(run_name=f"sac_agent-{site}") as run:
+        client.log_params({f"sac.{k}": v for k, v in ref.config.items()})
+        client.log_params({f"reward.{k}": v for k, v in ref.reward_weights.items()})
+        client.log_params(
+            {"pimodnn_versions": ",".join(ens.model_versions), "ensemble_seeds": str(ens.seeds)}
+        )
+        for row in ref.curve:
+            client.log_metrics(
+                {"charts/episode_reward": row["episode_reward"], "charts/updates": row["updates"]},
+                step=row["timesteps"],
+            )
+        for who, scales in ref.term_scales.items():
+            client.log_metrics({f"reward_scale/{who}/{t}": v for t, v in scales.items()})
+        client.log_artifact(ref.path, artifact_path="agent")
+        return str(run.info.run_id)
+
+
+@dg.asset(
+    group_name="control",
+    kinds={"pytorch", "mlflow"},
+    description="Soft Actor-Critic (stable-baselines3) trained inside the PI-ModNN ensemble: "
+    "192-step episodes from local midnights of the train and validation spans, hybrid replay "
+    "with the measured transitions, an uncertainty penalty on the members' spread.",
+)
+def sac_agent(
+    context: dg.AssetExecutionContext,
+    config: AgentConfig,
+    site: SiteResource,
+    mlflow: MlflowResource,
+    clean_15min: CleanTable,
+    regime_windows: RegimeWindows,
+    pimodnn_ensemble: EnsembleRef,
+) -> dg.Output[AgentRef]:
+    from pipeline.control.build import build_agent, remember_run
+
+    cfg = sac_config(config)
+    ref = build_agent(
+        _clean(clean_15min),
+        regime_windows.spans,
+        site.load(),
+        pimodnn_ensemble,
+        cfg,
+        _control_dir(regime_windows.site, "agents"),
+        clean_15min.sha256,
+        report=context.log.info,
+    )
+    if not ref.mlflow_run_id:
+        ref = remember_run(ref, _log_agent(mlflow, ref, pimodnn_ensemble, regime_windows.site))
+    scales = [
+        {"term": t, **{w: s[t] for w, s in ref.term_scales.items()}}
+        for t in ref.term_scales["agent"]
+    ]
+    return dg.Output(
+        ref,
+        metadata={
+            "cached": ref.cached,
+            "train_seconds": ref.train_seconds,
+            "timesteps": cfg.timesteps,
+            "mlflow_run_id": ref.mlflow_run_id,
+            "reward_term_scales": dg.MetadataValue.md(_table(scales)),
+            "learning_curve": dg.MetadataValue.md(plots.markdown_image(_curve_png(ref), "curve")),
+        },
+    )
+
+
+def _table(rows: list[dict[str, Any]]) -> str:
+    import pandas as pd
+
+    return pd.DataFrame(rows).to_markdown(index=False, floatfmt=".3g")
+
+
+def _curve_png(ref: AgentRef) -> bytes:
+    fig, ax = plots.figure(7, 2.6)
+    ax[0, 0].plot([r["timesteps"] for r in ref.curve], [r["episode_reward"] for r in ref.curve])
+    ax[0, 0].set_xlabel("transitions")
+    ax[0, 0].set_ylabel("episode reward (192 steps)")
+    return plots.png_bytes(fig)
+
+
+class EvaluationConfig(dg.Config):
+    days: int = 14  # held-out days from the start of the test span
+    weather: str = "dulles"
+
+
+@dg.asset(
+    group_name="control",
+    kinds={"energyplus", "mlflow"},
+    description="The agent and the Guideline-36 baseline (economizer off and on) in closed loop "
+    "on the EnergyPlus virtual site over the same held-out test days: coil, fan and electric "
+    "energy, comfort violation, peak load, per day; the same inside the learned model; a "
+    "generalisation block for days outside the training range.",
+)
+def controller_evaluation(
+    context: dg.AssetExecutionContext,
+    config: EvaluationConfig,
+    site: SiteResource,
+    mlflow: MlflowResource,
+    clean_15min: CleanTable,
+    regime_windows: RegimeWindows,
+    pimodnn_ensemble: EnsembleRef,
+    sac_agent: AgentRef,
+) -> dg.Output[dict[str, Any]]:
+    from pipeline.control.evaluation import evaluate_state
+
+    cfg = site.load()
+    out, md = evaluate_state(
+        _clean(clean_15min),
+        regime_windows,
+        cfg,
+        pimodnn_ensemble,
+        sac_agent,
+        config.days,
+        config.weather,
+        _control_dir(regime_windows.site, "evaluation"),
+    )
+    client = mlflow.client()
+    with client.start_run(run_id=sac_agent.mlflow_run_id):
+        client.log_metrics({k: float(out[k]) for k in SCALARS})
+        client.log_artifacts(str(_control_dir(regime_windows.site, "evaluation")), "evaluation")
+    context.log.info(
+        f"saving {out['saving_fraction']:.1%} at {out['agent_violation_ch_per_day']:.3f} degC*h/day "
+        f"(baseline {out['baseline_violation_ch_per_day']:.3f})"
+    )
+    return dg.Output(
+        out, metadata={**{k: float(out[k]) for k in SCALARS}, "report": dg.MetadataValue.md(md)}
+    )
+
+
+SCALARS = (
+    "saving_fraction",
+    "saving_fraction_vs_economizer",
+    "agent_violation_ch_per_day",
+    "baseline_violation_ch_per_day",
+    "agent_coil_kwh",
+    "baseline_coil_kwh",
+    "agent_electric_kwh",
+    "baseline_electric_kwh",
+)
+
+
+@dg.asset_check(
+    asset=controller_evaluation,
+    blocking=True,
+    description="Comfort rule: the agent's violation is at most max(baseline, [control] "
+    "max_violation_ch_per_day) degC*h/day on the held-out days.",
+)
+def agent_keeps_comfort(
+    controller_evaluation: dict[str, Any], site: SiteResource
+) -> dg.AssetCheckResult:
+    from pipeline.control.evaluation import comfort_limit
+
+    limit = comfort_limit(controller_evaluation, site.load())
+    agent = controller_evaluation["agent_violation_ch_per_day"]
+    return dg.AssetCheckResult(
+        passed=bool(agent <= limit),
+        metadata={"agent_ch_per_day": float(agent), "limit_ch_per_day": float(limit)},
+    )
+
+
+CONTROL_CHECKS = [agent_keeps_comfort]

@@ -1,0 +1,175 @@
+"""The control environment: reward terms against hand-computed values, the site's bounds on
+every action, the APIs (gymnasium single and vector, SB3 VecEnv), hybrid replay batches, and
+episodes that never touch the days the closed loop is evaluated on."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from pipeline.control import reward as R
+from pipeline.control.closed_loop import first_test_day
+from pipeline.control.envs import ENV_ID, EnvSource, ZoneEnv, ZoneVecEnv
+from pipeline.control.episodes import EPISODE_STEPS, measured_transitions
+from pipeline.control.replay import HybridReplayBuffer
+from pipeline.hvac import agent_io
+from pipeline.hvac.ahu import clip_arrays
+from pipeline.site.config import load_site
+from tests.control_fixtures import SITE_FILE, zone
+
+
+@pytest.fixture(scope="module")
+def env_zone():
+    return zone(members=2)
+
+
+# --- reward terms, by hand ---------------------------------------------------------------
+
+
+def test_comfort_violation_is_degf_outside_the_bounds() -> None:
+    got = R.comfort_violation_f([25.0, 21.0, 22.5], [21.7, 21.7, 21.7], [24.0, 24.0, 24.0])
+    assert got == pytest.approx([1.8, 0.7 * 1.8, 0.0])
+
+
+def test_action_violation_counts_cfm_and_degf_removed_by_the_clip() -> None:
+    cfm, f = R.action_violation(([0.05], [0.06], [35.0]), ([0.09], [0.06], [32.2]))
+    assert cfm == pytest.approx([0.04 * 2118.880003])
+    assert f == pytest.approx([2.8 * 1.8])
+
+
+def test_energy_airflow_bonus_and_smoothness() -> None:
+    assert R.energy_kw([-2500.0, 1200.0]) == pytest.approx([2.5, 1.2])  # cooling costs too
+    assert R.airflow_cfm([0.1]) == pytest.approx([211.8880003])
+    assert R.comfort_bonus([0.0, 0.0, 0.3], [0.0, 5.0, 0.0], [0.0, 0.0, 0.0]).tolist() == [1, 0, 0]
+    assert R.smoothness([[0.5, -0.5, 0.0]], [[0.0, 0.0, 1.0]]) == pytest.approx([2.0])
+
+
+def test_reward_is_the_weighted_sum_of_eq_10() -> None:
+    w = R.PAPER
+    terms = R.reward_terms(
+        w, temp_c=np.array([24.5]), low_c=np.array([21.7]), high_c=np.array([24.0]),
+        wanted=(np.array([0.1]), np.array([0.02]), np.array([14.0])),
+        applied=(np.array([0.1]), np.array([0.02]), np.array([14.0])),
+        coil_load_w=np.array([-2000.0]), action=np.array([[0.1, 0.0, 0.0]]),
+        prev_action=np.array([[0.0, 0.0, 0.0]]),
+    )  # fmt: skip
+    expected = -0.1 * 0.9 + 0.0 - 1e-4 * 2.0 - 2.5e-5 * 211.8880003 + 0.0 - 1e-3 * 0.1
+    assert terms.total == pytest.approx([expected])
+
+
+def test_default_preset_changes_only_the_energy_weight() -> None:
+    changed = {k for k, v in R.DEFAULT.to_dict().items() if R.PAPER.to_dict()[k] != v}
+    assert changed == {"energy"}
+
+
+# --- the environment ---------------------------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float64, (16, 3), elements=st.floats(-1, 1)), st.floats(0, 23.75))
+def test_actions_always_land_inside_the_site_bounds(action, hour) -> None:
+    lim = load_site(SITE_FILE).actuators
+    occupied = np.full(16, 6 <= hour < 18)
+    q_sup, q_out, t_sup = clip_arrays(*agent_io.to_setpoints(action, lim), lim, occupied, True)
+    q_min = lim.supply_airflow_min_occupied_m3s if 6 <= hour < 18 else 0.0
+    assert (q_sup >= q_min).all() and (q_sup <= lim.supply_airflow_max_m3s).all()
+    assert (q_out >= 0).all() and (q_out <= q_sup).all()
+    assert ((t_sup >= lim.supply_temp_min_c) & (t_sup <= lim.supply_temp_max_c)).all()
+    if 6 <= hour < 18:  # minimum outdoor air while occupied
+        assert (q_out >= min(lim.min_outdoor_airflow_m3s, q_min)).all()
+
+
+def test_check_env_passes(env_zone) -> None:
+    from stable_baselines3.common.env_checker import check_env
+
+    site, clean, spans, data, bundles = env_zone
+    check_env(ZoneEnv(EnvSource(data, bundles)), warn=True)
+
+
+def test_episodes_last_192_steps_and_truncate(env_zone) -> None:
+    _, _, _, data, bundles = env_zone
+    env = ZoneEnv(EnvSource(data, bundles))
+    env.reset(seed=3)
+    flags = [env.step(env.action_space.sample())[3] for _ in range(EPISODE_STEPS)]
+    assert flags == [False] * (EPISODE_STEPS - 1) + [True]
+
+
+def test_make_vec_steps_n_zones_in_one_call(env_zone) -> None:
+    _, _, _, data, bundles = env_zone
+    envs = gym.make_vec(
+        ENV_ID, num_envs=8, vectorization_mode="vector_entry_point", source=EnvSource(data, bundles)
+    )
+    obs, _ = envs.reset(seed=0)
+    assert obs.shape == (8, agent_io.N_OBS)
+    obs, reward, term, trunc, info = envs.step(np.zeros((8, 3), np.float32))
+    assert reward.shape == (8,) and not term.any() and not trunc.any()
+
+
+def test_sb3_vecenv_autoresets_with_terminal_observation(env_zone) -> None:
+    _, _, _, data, bundles = env_zone
+    env = ZoneVecEnv(EnvSource(data, bundles), num_envs=4)
+    env.reset()
+    for _ in range(EPISODE_STEPS - 1):
+        _, _, dones, _ = env.step(np.zeros((4, 3), np.float32))
+        assert not dones.any()
+    obs, _, dones, infos = env.step(np.zeros((4, 3), np.float32))
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
+    assert all(i["terminal_observation"].shape == (agent_io.N_OBS,) for i in infos)
+    assert env.core.t == 0  # the returned observation is the next episode's first
+
+
+def test_same_seed_same_rollout(env_zone) -> None:
+    _, _, _, data, bundles = env_zone
+    runs = []
+    for _ in range(2):
+        core = EnvSource(data, bundles, penalty_per_f=0.1).core(4, seed=7)
+        core.reset()
+        runs.append([core.step(np.full((4, 3), 0.2)).reward for _ in range(10)])
+    assert np.array_equal(np.array(runs[0]), np.array(runs[1]))
+
+
+def test_more_cooling_lowers_the_next_temperature_in_the_env(env_zone) -> None:
+    _, _, _, data, bundles = env_zone
+    temps = []
+    for t_sup in (0.5, -1.0):  # same airflow, colder supply air
+        core = EnvSource(data, bundles).core(6, seed=1)
+        core.reset()
+        temps.append(core.step(np.tile([0.6, -1.0, t_sup], (6, 1))).next_temp_c)
+    assert (temps[1] < temps[0]).all()
+
+
+def test_evaluation_days_never_overlap_training_episodes(env_zone) -> None:
+    site, clean, spans, data, _ = env_zone
+    first_eval = first_test_day(spans, site.site.timezone)
+    last_episode_day = max(dt.date.fromisoformat(d) for d in data.start_days())
+    assert last_episode_day + dt.timedelta(days=EPISODE_STEPS // 96) <= first_eval
+    assert (data.starts + EPISODE_STEPS <= spans.val.stop).all()
+
+
+# --- hybrid replay -----------------------------------------------------------------------
+
+
+def test_hybrid_batches_hold_the_configured_measured_share(env_zone) -> None:
+    _, _, _, data, bundles = env_zone
+    measured = measured_transitions(data, R.DEFAULT)
+    assert len(measured.rewards) > 100 and (np.abs(measured.actions) <= 1).all()
+    env = ZoneVecEnv(EnvSource(data, bundles), num_envs=4)
+    buf = HybridReplayBuffer(1000, env.observation_space, env.action_space, device="cpu", n_envs=4,
+                             measured=measured, measured_share=0.25)  # fmt: skip
+    obs = env.reset()
+    for _ in range(50):
+        nxt, rew, done, infos = env.step(np.zeros((4, 3), np.float32))
+        buf.add(obs, nxt, np.zeros((4, 3), np.float32), rew, done, infos)
+        obs = nxt
+    batch = buf.sample(64)
+    assert batch.observations.shape == (64, agent_io.N_OBS) and buf.n_measured(64) == 16
+    real = torch.from_numpy(measured.obs)
+    from_measured = [(real == o).all(1).any().item() for o in batch.observations]
+    assert sum(from_measured) >= 16
