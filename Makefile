@@ -24,7 +24,7 @@ $(DAGSTER_HOME)/dagster.yaml: config/dagster.yaml
 	cp config/dagster.yaml $@
 
 demo: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
-	$(BIN)/dagster job execute -m pipeline.definitions -j demo_job
+	$(BIN)/thermopilot demo --json $(STATE)/demo_summary.json
 
 lint: $(STAMP)
 	$(BIN)/ruff check pipeline tests benchmarks
@@ -41,11 +41,14 @@ test: lint typecheck pytest
 validate: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/dagster definitions validate -w workspace.yaml
 
+# the Dagster UI with its daemon (sensors, schedules) and the MLflow UI, both on localhost
 ui: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
-	$(BIN)/dagster dev -w workspace.yaml
+	mkdir -p $(STATE)/mlflow/artifacts
+	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri sqlite:///$(STATE)/mlflow/mlflow.db --default-artifact-root $(STATE)/mlflow/artifacts & \
+	trap "kill $$!" EXIT; $(BIN)/dagster dev -h 127.0.0.1 -p 3000 -w workspace.yaml
 
 mlflow-ui: $(STAMP)
-	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(STATE)/mlflow/mlflow.db --default-artifact-root $(STATE)/mlflow/artifacts
+	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri sqlite:///$(STATE)/mlflow/mlflow.db --default-artifact-root $(STATE)/mlflow/artifacts
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

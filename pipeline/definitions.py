@@ -2,8 +2,19 @@
 
 import dagster as dg
 
-from pipeline.defs import control, ingest, jobs, model, sql_assets, study, virtual_site
+from pipeline.defs import (
+    control,
+    deploy,
+    drift,
+    ingest,
+    jobs,
+    model,
+    sql_assets,
+    study,
+    virtual_site,
+)
 from pipeline.defs.resources import resources
+from pipeline.defs.site_resource import SiteResource
 
 
 @dg.definitions
@@ -22,8 +33,12 @@ def defs() -> dg.Definitions:
             control.pimodnn_ensemble,
             control.sac_agent,
             control.controller_evaluation,
+            deploy.deployable_controller,
+            drift.model_residuals,
         ],
         asset_checks=[*ingest.CLEAN_CHECKS, *model.MODEL_CHECKS, *control.CONTROL_CHECKS],
-        jobs=[jobs.demo_job],
+        jobs=[jobs.demo_job, drift.retrain_job, drift.ingest_job],
+        sensors=[drift.residual_drift_sensor, drift.landing_sensor],
+        schedules=[drift.weekly_retrain(SiteResource().load().site.timezone)],
         resources=resources(),
     )

@@ -18,7 +18,17 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 # Commands in the order `--help` lists them; each module has add_parser(subparsers).
-COMMANDS = ("ingest", "site", "fit", "study", "train_agent", "evaluate_controller")
+COMMANDS = (
+    "ingest",
+    "site",
+    "fit",
+    "study",
+    "train_agent",
+    "evaluate_controller",
+    "act",
+    "registry",
+    "demo",
+)
 
 
 class UsageError(Exception):

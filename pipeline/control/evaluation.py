@@ -56,11 +56,18 @@ def evaluate_state(
     days: int,
     weather: str,
     out_dir: Path,
-) -> tuple[dict[str, Any], str]:
+) -> tuple[dict[str, Any], str, bool]:
+    """(the evaluation JSON, its report page, whether it came from the cache)."""
     from pipeline.control.build import load_policy
+    from pipeline.control.refs import config_key
     from pipeline.modnn.io import load_bundle
 
     plan = plan_for(rw, site, days, weather)
+    key = config_key(agent.key, ensemble.key, plan.start, days, weather, site.control.model_dump())
+    cached = out_dir / key / "evaluation.json"
+    if cached.exists():  # the same agent on the same days: the same closed loop
+        out = json.loads(cached.read_text())
+        return out, report_markdown(out), True
     out = evaluate_agent(
         load_policy(agent),
         load_bundle(ensemble.bundle_dirs[0]),
@@ -71,14 +78,14 @@ def evaluate_state(
     )
     out["comfort_limit_ch_per_day"] = comfort_limit(out, site)
     out["agent"] = {"key": agent.key, "config": agent.config}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "evaluation.json").write_text(json.dumps(out, indent=1, default=str))
-    png = plots.save_png(daily_energy_png(out), out_dir / "daily_energy.png")
-    md = report_markdown(out) + "\n\n" + plots.markdown_image(png.read_bytes(), "daily coil energy")
-    (out_dir / "evaluation.md").write_text(
-        report_markdown(out) + "\n\n![daily coil energy](daily_energy.png)\n"
-    )
-    return out, md
+    where = out_dir / key
+    where.mkdir(parents=True, exist_ok=True)
+    out["report_dir"] = str(where)
+    png = plots.save_png(daily_energy_png(out), where / "daily_energy.png")
+    md = report_markdown(out)
+    (where / "evaluation.md").write_text(md + "\n\n![daily coil energy](daily_energy.png)\n")
+    (where / "evaluation.json").write_text(json.dumps(out, indent=1, default=str))
+    return out, md + "\n\n" + plots.markdown_image(png.read_bytes(), "daily energy"), False
 
 
 def daily_energy_png(out: dict[str, Any]) -> bytes:

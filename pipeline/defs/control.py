@@ -44,6 +44,7 @@ def pimodnn_ensemble(
     context: dg.AssetExecutionContext,
     config: EnsembleConfig,
     site: SiteResource,
+    mlflow: MlflowResource,
     clean_15min: CleanTable,
     regime_windows: RegimeWindows,
     pimodnn_model: ModelRef,
@@ -70,6 +71,10 @@ def pimodnn_ensemble(
         report=context.log.info,
     )
     ens = EnsembleRef(**{**ens.to_dict(), "model_versions": [pimodnn_model.version]})
+    if not why:  # its consistency checks passed: this version is the production zone model
+        from pipeline.deploy.registry import set_production
+
+        set_production(mlflow.client(), pimodnn_model.model_name, pimodnn_model.version)
     return dg.Output(
         ens,
         metadata={
@@ -208,7 +213,7 @@ def controller_evaluation(
     from pipeline.control.evaluation import evaluate_state
 
     cfg = site.load()
-    out, md = evaluate_state(
+    out, md, cached = evaluate_state(
         _clean(clean_15min),
         regime_windows,
         cfg,
@@ -218,17 +223,19 @@ def controller_evaluation(
         config.weather,
         _control_dir(regime_windows.site, "evaluation"),
     )
-    client = mlflow.client()
-    with client.start_run(run_id=sac_agent.mlflow_run_id):
-        client.log_metrics({k: float(out[k]) for k in SCALARS})
-        client.log_artifacts(str(_control_dir(regime_windows.site, "evaluation")), "evaluation")
+    if cached:
+        context.log.info(f"controller_evaluation: cached ({out['report_dir']})")
+    else:
+        client = mlflow.client()
+        with client.start_run(run_id=sac_agent.mlflow_run_id):
+            client.log_metrics({k: float(out[k]) for k in SCALARS})
+            client.log_artifacts(out["report_dir"], "evaluation")
     context.log.info(
         f"saving {out['saving_fraction']:.1%} at {out['agent_violation_ch_per_day']:.3f} degC*h/day "
         f"(baseline {out['baseline_violation_ch_per_day']:.3f})"
     )
-    return dg.Output(
-        out, metadata={**{k: float(out[k]) for k in SCALARS}, "report": dg.MetadataValue.md(md)}
-    )
+    metadata = {**{k: float(out[k]) for k in SCALARS}, "cached": cached}
+    return dg.Output(out, metadata=metadata | {"report": dg.MetadataValue.md(md)})
 
 
 SCALARS = (

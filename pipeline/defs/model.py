@@ -7,13 +7,17 @@ table reference, the spans, the model reference and the report, so a re-run of o
 exactly what its upstream materialised. Checks take the report's value.
 """
 
+import json
+import shutil
 from pathlib import Path
 from typing import Any
 
 import dagster as dg
 import pandas as pd
+from dagster_duckdb import DuckDBResource
 
 from pipeline import paths, plots
+from pipeline.control.refs import config_key
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
@@ -50,6 +54,30 @@ class RegimeWindowsConfig(dg.Config):
     val_days: float = 7
     test_days: float = 15
     regime: str | None = None  # default: the regime in force at the end of the data
+    # a local date: record a regime boundary there (the drift sensor's retrain runs set it,
+    # with `regime` as its name) before splitting, so the model learns the new regime only
+    record_boundary: str | None = None
+
+
+def _relabel(
+    clean: pd.DataFrame, config: RegimeWindowsConfig, site: Any, duckdb: Any
+) -> pd.DataFrame:
+    """Regime labels from the declared and the recorded boundaries, the drift sensor's too
+    (a boundary recorded after clean_15min was built counts)."""
+    from pipeline.trends import regimes
+
+    with duckdb.get_connection() as con:
+        recorded = regimes.recorded_regimes(con, site)
+        if config.record_boundary:
+            start = pd.Timestamp(config.record_boundary).tz_localize(site.tz).tz_convert("UTC")
+            name = config.regime or f"drift_{config.record_boundary}"
+            if (name, start) not in recorded:
+                regimes.record_regime(con, site, name, start, "drift_sensor")
+                recorded = regimes.recorded_regimes(con, site)
+    out = clean.copy()
+    labels = regimes.regime_labels(out["ts_utc"], regimes.all_boundaries(site, recorded))
+    out["regime"] = labels.to_numpy()
+    return out
 
 
 def _spans_table(rw: RegimeWindows) -> str:
@@ -73,12 +101,16 @@ def _spans_table(rw: RegimeWindows) -> str:
     "recorded by the drift sensor), chronological, never crossing a regime boundary or a long gap.",
 )
 def regime_windows(
-    context: dg.AssetExecutionContext, config: RegimeWindowsConfig, clean_15min: CleanTable
+    context: dg.AssetExecutionContext,
+    config: RegimeWindowsConfig,
+    site: SiteResource,
+    duckdb: DuckDBResource,
+    clean_15min: CleanTable,
 ) -> dg.Output[RegimeWindows]:
     from pipeline.modnn.timeline import timeline_png
     from pipeline.modnn.windows import split_spans, window_starts
 
-    clean = _load_clean(clean_15min)
+    clean = _relabel(_load_clean(clean_15min), config, site.load(), duckdb)
     regime = config.regime or str(clean["regime"].iloc[-1])
     try:
         spans = split_spans(
@@ -146,14 +178,25 @@ def pimodnn_model(
         threads=config.threads,
     )
 
+    site = regime_windows.site
+    key = config_key(model_cfg.to_dict(), regime_windows.spans.to_dict(), clean_15min.sha256)
+    cache = _model_dir(site) / "fits" / key
+    if (cache / "ref.json").exists():  # the same data and configuration: the same model
+        ref = ModelRef.from_dict(json.loads((cache / "ref.json").read_text()))
+        context.log.info(f"pimodnn_model: cached fit {key} (version {ref.version}), not refitted")
+        _copy_current(cache, site)
+        return dg.Output(
+            ref, metadata={"cached": True, "model_version": ref.version, "cache_key": key}
+        )
+
     def progress(stats: Any, eta: float) -> None:
         context.log.info(format_progress(stats, eta, model_cfg.epochs))
 
     result = fit(clean, regime_windows.spans, model_cfg, progress=progress)
     # what this fit is a function of (its declared upstream, pinned by hash), for MLflow
     prov = provenance(clean, model_cfg, regime_windows.spans)
-    site = regime_windows.site
-    bundle_dir = save_bundle(result.bundle, _model_dir(site) / "current")
+    bundle_dir = save_bundle(result.bundle, cache)
+    _copy_current(cache, site)
     ref = log_and_register(
         mlflow.client(),
         result,
@@ -167,6 +210,10 @@ def pimodnn_model(
             "provenance": prov,
         },
     )
+    from pipeline.deploy.registry import set_candidate
+
+    set_candidate(mlflow.client(), ref.model_name, ref.version)  # every new version
+    (cache / "ref.json").write_text(json.dumps(ref.to_dict(), indent=1))
     s = result.summary()
     return dg.Output(
         ref,
@@ -181,6 +228,13 @@ def pimodnn_model(
             ),
         },
     )
+
+
+def _copy_current(bundle_dir: Path, site: str) -> None:
+    """state/models/SITE/current: the bundle of the latest pimodnn_model, for people to find."""
+    current = _model_dir(site) / "current"
+    shutil.rmtree(current, ignore_errors=True)
+    shutil.copytree(bundle_dir, current, ignore=shutil.ignore_patterns("ref.json"))
 
 
 def _loss_png(result: Any) -> bytes:

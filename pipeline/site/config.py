@@ -127,6 +127,30 @@ class StudySettings(_Strict):
     workers: int = 2
 
 
+class ControlSettings(_Strict):
+    """The controller's comfort rule: the agent may violate at most this much (degC*h/day) on
+    the held-out days, or the baseline's violation where that is higher."""
+
+    max_violation_ch_per_day: float = Field(default=0.10, ge=0)
+
+
+class DeploySettings(_Strict):
+    """The registry gate's closed-loop bar: the controller becomes `production` only with at
+    least this coil-energy saving against the baseline (and the comfort rule met)."""
+
+    min_saving: float = 0.0
+
+
+class DriftSettings(_Strict):
+    """The drift sensor: retrain when the production model's daily one-day-ahead MAE stays
+    above `threshold_ratio` x its validation MAE for `days` days, once the new regime holds
+    `min_regime_days` of clean data."""
+
+    threshold_ratio: float = Field(default=2.0, gt=1.0)
+    days: int = Field(default=3, ge=1)
+    min_regime_days: int = Field(default=14, ge=3)
+
+
 class SiteConfig(_Strict):
     site: SiteInfo
     trends: TrendsFormat = TrendsFormat()
@@ -137,6 +161,9 @@ class SiteConfig(_Strict):
     model: ModelSettings = ModelSettings()
     cleaning: Cleaning = Cleaning()
     study: StudySettings = StudySettings()
+    control: ControlSettings = ControlSettings()
+    deploy: DeploySettings = DeploySettings()
+    drift: DriftSettings = DriftSettings()
     source_path: str | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")

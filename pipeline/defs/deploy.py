@@ -1,0 +1,145 @@
+"""Deploy group: deployable_controller — the bundle, its checks, and the registry gate."""
+
+import datetime as dt
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import dagster as dg
+
+from pipeline import paths
+from pipeline.control.refs import AgentRef, EnsembleRef, config_key
+from pipeline.defs.resources import MlflowResource
+from pipeline.defs.site_resource import SiteResource
+from pipeline.modnn.model_ref import ModelRef
+from pipeline.modnn.windows import RegimeWindows
+
+
+def deploy_dir(site: str) -> Path:
+    p = paths.state_dir() / "deploy" / site
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _good_observation(
+    clean_last: dict[str, float], units: dict[str, str], ts: dt.datetime
+) -> dict[str, Any]:
+    """A plausible observation in the site's units (the last clean row) for the shield check."""
+    from pipeline.deploy.runtime import from_si
+
+    si = {"zone_temp": clean_last["zone_temp_c"], "outdoor_temp": clean_last["outdoor_temp_c"],
+          "solar": max(clean_last["solar_w_m2"], 0.0), "occupancy": clean_last["occupancy"]}  # fmt: skip
+    return {r: from_si(v, units[r]) for r, v in si.items()} | {"timestamp": ts.isoformat()}
+
+
+class DeployConfig(dg.Config):
+    min_saving: float | None = None  # default: the site file's [deploy] min_saving
+
+
+@dg.asset(
+    group_name="deploy",
+    kinds={"onnx", "mlflow"},
+    description="The controller bundle a site controller runs without the training stack "
+    "(ONNX policy + shield + model card + checksums) at state/deploy/<site>/current/, registered "
+    "as <site>-controller: `candidate` always, `production` only when every gate passed.",
+)
+def deployable_controller(
+    context: dg.AssetExecutionContext,
+    config: DeployConfig,
+    site: SiteResource,
+    mlflow: MlflowResource,
+    regime_windows: RegimeWindows,
+    pimodnn_model: ModelRef,
+    pimodnn_ensemble: EnsembleRef,
+    consistency_report: dict[str, Any],
+    sac_agent: AgentRef,
+    controller_evaluation: dict[str, Any],
+) -> dg.Output[dict[str, Any]]:
+    from stable_baselines3 import SAC
+
+    from pipeline.deploy import registry
+    from pipeline.deploy.build import check_bundle
+    from pipeline.deploy.bundle import bundle_spec, make_bundle
+    from pipeline.deploy.gate import closed_loop_gate, consistency_gate
+
+    cfg = site.load()
+    name = regime_windows.site
+    card = {
+        "regime": regime_windows.regime,
+        "data_span_utc": [str(regime_windows.spans.train.start_ts), str(regime_windows.spans.test.stop_ts)],
+        "pimodnn_version": pimodnn_model.version,
+        "ensemble_seeds": pimodnn_ensemble.seeds,
+        "agent_key": sac_agent.key,
+        "agent_config": sac_agent.config,
+        "reward_weights": sac_agent.reward_weights,
+        "consistency": {k: consistency_report[k] for k in ("mae_c", "trv_ch", "wrong_sign_fraction")},
+        "closed_loop": {k: controller_evaluation[k] for k in ("saving_fraction", "agent_violation_ch_per_day",
+                                                               "baseline_violation_ch_per_day", "agent_electric_kwh",
+                                                               "baseline_electric_kwh")},
+        "dagster_run_id": context.run_id,
+    }  # fmt: skip
+    min_saving = config.min_saving if config.min_saving is not None else cfg.deploy.min_saving
+    key = config_key(sac_agent.key, controller_evaluation, consistency_report["mae_c"], min_saving)
+    folder = deploy_dir(name) / key
+    done = deploy_dir(name) / f"{key}.registered.json"  # beside the bundle: its files are summed
+    current = deploy_dir(name) / "current"
+    if done.exists() and folder.exists():
+        out: dict[str, Any] = json.loads(done.read_text())
+        shutil.rmtree(current, ignore_errors=True)
+        shutil.copytree(folder, current)
+        context.log.info(f"deployable_controller: cached bundle {key} (version {out['version']})")
+        return dg.Output(
+            out,
+            metadata={
+                "cached": True,
+                "version": out["version"],
+                "bundle": dg.MetadataValue.path(str(current)),
+            },
+        )
+    agent = SAC.load(sac_agent.path, device="cpu")
+    made = make_bundle(agent, cfg, card, folder)
+    now = dt.datetime(2025, 8, 1, 14, 0, tzinfo=dt.UTC)
+    good = _good_observation({"zone_temp_c": 23.0, "outdoor_temp_c": 28.0, "solar_w_m2": 300.0, "occupancy": 3.0},
+                             bundle_spec(cfg)["units"], now)  # fmt: skip
+    gates = [
+        consistency_gate(consistency_report, cfg.model.mae_threshold_c),
+        closed_loop_gate(
+            controller_evaluation, controller_evaluation["comfort_limit_ch_per_day"], min_saving
+        ),
+        check_bundle(folder, made["onnx_max_abs_diff"], good, now),
+    ]
+    shutil.rmtree(current, ignore_errors=True)
+    shutil.copytree(folder, current)
+    client = mlflow.client()
+    model_name = f"{name}-controller"
+    tags = {"dagster_run_id": context.run_id, "pimodnn_versions": pimodnn_model.version,
+            "ensemble_seeds": str(pimodnn_ensemble.seeds), "data_span_utc": str(card["data_span_utc"]),
+            "agent_key": sac_agent.key}  # fmt: skip
+    with client.start_run(run_name=f"deployable_controller-{name}"):
+        version = registry.register_controller(client, current, model_name, tags)
+    decision = registry.gate_version(client, model_name, version, gates)
+    out = {
+        "bundle": str(current),
+        "model_name": model_name,
+        "version": version,
+        "aliases": registry.aliases(client, model_name),
+        "pimodnn_aliases": registry.aliases(client, f"{name}-pimodnn"),
+        "gates": [g.to_dict() for g in gates],
+        "production": decision.production,
+        "decision": decision.summary,
+    }
+    done.write_text(json.dumps(out, indent=1, default=str))
+    context.log.info(f"{model_name} v{version}: {decision.summary}; aliases {out['aliases']}")
+    return dg.Output(
+        out,
+        metadata={
+            "bundle": dg.MetadataValue.path(str(current)),
+            "version": version,
+            "production": decision.production,
+            "decision": decision.summary,
+            "aliases": dg.MetadataValue.json(out["aliases"]),
+            "gates": dg.MetadataValue.json(out["gates"]),
+            "onnx_max_abs_diff": made["onnx_max_abs_diff"],
+        },
+    )

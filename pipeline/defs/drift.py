@@ -1,0 +1,232 @@
+"""Drift and retraining: model_residuals (asset), residual_drift_sensor and landing_sensor,
+retrain_job (regime_windows and everything downstream), and the weekly retrain schedule.
+
+The sensor reads only the metadata of model_residuals' latest materialisation (sensors have a
+~60 s deadline, so the residuals are computed in the asset). Its cursor is JSON:
+`{"storage_id": <last materialisation read>, "observed": [...], "requested": [...]}`, so a
+re-evaluation or a restart never records or requests the same boundary twice.
+"""
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import dagster as dg
+
+from pipeline import paths
+from pipeline.defs.site_resource import SiteResource
+from pipeline.modnn.model_ref import ModelRef
+from pipeline.modnn.windows import RegimeWindows
+from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+
+
+@dg.asset(
+    group_name="deploy",
+    kinds={"pytorch"},
+    description="The production PI-ModNN's one-day-ahead residuals from each local midnight of "
+    "the clean data after its training span: daily MAE, its ratio to the model's validation "
+    "MAE (same procedure on the validation days), the drift streak and a suggested boundary.",
+)
+def model_residuals(
+    context: dg.AssetExecutionContext,
+    site: SiteResource,
+    clean_15min: CleanTable,
+    regime_windows: RegimeWindows,
+    pimodnn_model: ModelRef,
+) -> dg.Output[dict[str, Any]]:
+    import numpy as np
+
+    from pipeline.deploy.drift import daily_mae, day_starts, residual_report
+    from pipeline.modnn.io import load_bundle
+
+    cfg = site.load()
+    try:
+        clean = clean_15min.load()
+    except CleanTableChanged as e:
+        raise dg.Failure(str(e)) from e
+    bundle = load_bundle(pimodnn_model.bundle_dir)
+    tz, enc = cfg.site.timezone, bundle.config.encoder_len
+    spans = regime_windows.spans
+    val_days = day_starts(clean, spans.val.start_ts, tz, enc)
+    val_days = val_days[val_days + bundle.config.decoder_len <= spans.val.stop]
+    val_mae = (
+        float(np.nanmean(daily_mae(bundle, clean, val_days))) if len(val_days) else float("nan")
+    )
+    after = day_starts(clean, spans.train.stop_ts, tz, enc)
+    rep = residual_report(
+        clean,
+        after,
+        daily_mae(bundle, clean, after),
+        val_mae,
+        cfg.drift.threshold_ratio,
+        cfg.drift.days,
+        tz,
+        pimodnn_model.version,
+    )
+    context.log.info(
+        f"{len(rep.daily)} days, last ratio {rep.last_ratio}, streak {rep.streak_days} "
+        f"(needs {rep.days_required}), suggested boundary {rep.suggested_boundary}"
+    )
+    return dg.Output(
+        rep.to_dict(),
+        metadata={
+            "site": cfg.site.name,
+            "val_mae_c": rep.val_mae_c,
+            "last_ratio": rep.last_ratio if rep.last_ratio is not None else -1.0,
+            "streak_days": rep.streak_days,
+            "days_required": rep.days_required,
+            "threshold_ratio": rep.threshold_ratio,
+            "suggested_boundary": rep.suggested_boundary or "",
+            "days_since_boundary": rep.days_since_boundary,
+            "min_regime_days": cfg.drift.min_regime_days,
+            "model_version": rep.model_version,
+            "daily": dg.MetadataValue.json(rep.daily[-60:]),
+        },
+    )
+
+
+retrain_job = dg.define_asset_job(
+    "retrain_job",
+    selection=dg.AssetSelection.assets("regime_windows").downstream(),
+    executor_def=dg.in_process_executor,
+    description="Retrain from regime_windows on: model, report, ensemble, agent, evaluation, "
+    "bundle, residuals. Requested by the drift sensor and the weekly schedule.",
+)
+
+ingest_job = dg.define_asset_job(
+    "ingest_job",
+    selection=(dg.AssetSelection.groups("ingest") - dg.AssetSelection.assets("virtual_site_trends"))
+    | dg.AssetSelection.assets("model_residuals"),
+    executor_def=dg.in_process_executor,
+    description="New files in the landing folder: ingest, clean, and fresh residuals.",
+)
+
+
+@dataclass(frozen=True)
+class DriftTick:
+    """What one evaluation of the drift sensor decided (pure: tested table by table)."""
+
+    cursor: dict[str, Any]
+    skip: str | None = None
+    observe: str | None = None  # a boundary to record as an AssetObservation
+    request: str | None = None  # a boundary to retrain from
+
+
+def drift_tick(cursor: dict[str, Any], storage_id: int | None, md: dict[str, Any]) -> DriftTick:
+    cur = {"storage_id": None, "observed": [], "requested": []} | cursor
+    if storage_id is None:
+        return DriftTick(cur, skip="model_residuals has not been materialised yet")
+    if cur["storage_id"] is not None and storage_id <= cur["storage_id"]:
+        return DriftTick(cur, skip=f"no new residuals since materialisation {cur['storage_id']}")
+    cur = cur | {"storage_id": storage_id}
+    boundary = md.get("suggested_boundary") or None
+    if md["streak_days"] < md["days_required"] or boundary is None:
+        return DriftTick(cur, skip=f"ratio above {md['threshold_ratio']} for {md['streak_days']} of "
+                         f"{md['days_required']} days: no drift")  # fmt: skip
+    if boundary in cur["requested"]:
+        return DriftTick(cur, skip=f"retrain from {boundary} already requested")
+    observe = None if boundary in cur["observed"] else boundary
+    if observe:
+        cur = cur | {"observed": [*cur["observed"], boundary]}
+    if md["days_since_boundary"] < md["min_regime_days"]:
+        return DriftTick(cur, skip=f"drift since {boundary}: the new regime holds "
+                         f"{md['days_since_boundary']:.1f} of {md['min_regime_days']} days needed", observe=observe)  # fmt: skip
+    return DriftTick(
+        cur | {"requested": [*cur["requested"], boundary]}, observe=observe, request=boundary
+    )
+
+
+def retrain_run_config(boundary: str, days_since: float) -> dict[str, Any]:
+    """Train on the new regime only: its days split 60/20/20, test and validation >= 1 day."""
+    usable = max(int(days_since) - 1, 3)
+    test = max(1, usable // 5)
+    val = max(1, usable // 5)
+    return {
+        "ops": {
+            "regime_windows": {
+                "config": {
+                    "train_days": usable - test - val, "val_days": val, "test_days": test,
+                    "record_boundary": boundary, "regime": f"drift_{boundary}",
+                }
+            }
+        }
+    }  # fmt: skip
+
+
+def _latest(context: dg.SensorEvaluationContext) -> tuple[int | None, dict[str, Any]]:
+    records = context.instance.fetch_materializations(
+        dg.AssetKey("model_residuals"), limit=1
+    ).records
+    if not records:
+        return None, {}
+    mat = records[0].asset_materialization
+    md = {k: v.value for k, v in (mat.metadata if mat else {}).items()}
+    return int(records[0].storage_id), md
+
+
+@dg.sensor(
+    job=retrain_job, minimum_interval_seconds=60, default_status=dg.DefaultSensorStatus.RUNNING
+)
+def residual_drift_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
+    storage_id, md = _latest(context)
+    tick = drift_tick(json.loads(context.cursor) if context.cursor else {}, storage_id, md)
+    events = []
+    if tick.observe:
+        events.append(dg.AssetObservation(
+            asset_key="model_residuals",
+            metadata={"suggested_boundary": tick.observe, "source": "residual_drift_sensor"},
+        ))  # fmt: skip
+    requests = []
+    if tick.request:
+        site = md.get("site", "site")
+        requests.append(dg.RunRequest(
+            run_key=f"{site}:{tick.request}",
+            run_config=retrain_run_config(tick.request, float(md["days_since_boundary"])),
+            tags={"thermopilot/boundary": tick.request, "thermopilot/site": site},
+        ))  # fmt: skip
+    return dg.SensorResult(
+        run_requests=requests,
+        asset_events=events,
+        cursor=json.dumps(tick.cursor),
+        skip_reason=tick.skip if not requests else None,
+    )
+
+
+def landing_state(folder: Path) -> dict[str, list[Any]]:
+    """Names, sizes and hashes of the files waiting in a landing folder."""
+    from pipeline.trends.clean_table import file_sha256
+
+    files = sorted(p for p in folder.rglob("*") if p.is_file())
+    return {str(p.relative_to(folder)): [p.stat().st_size, file_sha256(p)] for p in files}  # type: ignore[misc]
+
+
+@dg.sensor(job=ingest_job, minimum_interval_seconds=60)
+def landing_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
+    site = SiteResource().load()
+    folder = paths.site_landing_dir(site.site.name)
+    now = landing_state(folder)
+    before = json.loads(context.cursor) if context.cursor else {}
+    if now == before:
+        return dg.SensorResult(skip_reason=f"no change in {folder}", cursor=json.dumps(now))
+    changed = sorted(k for k in now if before.get(k) != now[k])
+    digest = hashlib.sha256(json.dumps(now, sort_keys=True).encode()).hexdigest()[:16]
+    key = f"{site.site.name}:{digest}"
+    return dg.SensorResult(
+        run_requests=[
+            dg.RunRequest(run_key=key, tags={"thermopilot/changed": ",".join(changed)[:200]})
+        ],
+        cursor=json.dumps(now),
+    )
+
+
+def weekly_retrain(timezone: str) -> dg.ScheduleDefinition:
+    return dg.ScheduleDefinition(
+        name="weekly_retrain",
+        job=retrain_job,
+        cron_schedule="0 3 * * 1",  # Monday 03:00, site time
+        execution_timezone=timezone,
+        default_status=dg.DefaultScheduleStatus.RUNNING,
+        description="Retrain weekly whatever the residuals say.",
+    )
