@@ -54,12 +54,16 @@ def test_energy_airflow_bonus_and_smoothness() -> None:
 def test_reward_is_the_weighted_sum_of_eq_10() -> None:
     w = R.PAPER
     terms = R.reward_terms(
-        w, temp_c=np.array([24.5]), low_c=np.array([21.7]), high_c=np.array([24.0]),
+        w,
+        temp_c=np.array([24.5]),
+        low_c=np.array([21.7]),
+        high_c=np.array([24.0]),
         wanted=(np.array([0.1]), np.array([0.02]), np.array([14.0])),
         applied=(np.array([0.1]), np.array([0.02]), np.array([14.0])),
-        coil_load_w=np.array([-2000.0]), action=np.array([[0.1, 0.0, 0.0]]),
+        coil_load_w=np.array([-2000.0]),
+        action=np.array([[0.1, 0.0, 0.0]]),
         prev_action=np.array([[0.0, 0.0, 0.0]]),
-    )  # fmt: skip
+    )
     expected = -0.1 * 0.9 + 0.0 - 1e-4 * 2.0 - 2.5e-5 * 211.8880003 + 0.0 - 1e-3 * 0.1
     assert terms.total == pytest.approx([expected])
 
@@ -161,8 +165,15 @@ def test_hybrid_batches_hold_the_configured_measured_share(env_zone) -> None:
     measured = measured_transitions(data, R.DEFAULT)
     assert len(measured.rewards) > 100 and (np.abs(measured.actions) <= 1).all()
     env = ZoneVecEnv(EnvSource(data, bundles), num_envs=4)
-    buf = HybridReplayBuffer(1000, env.observation_space, env.action_space, device="cpu", n_envs=4,
-                             measured=measured, measured_share=0.25)  # fmt: skip
+    buf = HybridReplayBuffer(
+        1000,
+        env.observation_space,
+        env.action_space,
+        device="cpu",
+        n_envs=4,
+        measured=measured,
+        measured_share=0.25,
+    )
     obs = env.reset()
     for _ in range(50):
         nxt, rew, done, infos = env.step(np.zeros((4, 3), np.float32))

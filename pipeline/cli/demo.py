@@ -85,14 +85,26 @@ def _print(s: dict[str, Any]) -> None:
 
     rows = [
         ("zone model MAE (24 h rolling)", f"{fmt(s['mae_c'], '.3f')} degC"),
-        ("TRV / wrong-sign share", f"{fmt(s['trv_ch'], '.3g')} degC*h / {fmt(s['wrong_sign_fraction'], '.2%')}"),
-        ("coil saving vs G36 (vs economizer)", f"{fmt(s['saving_fraction'], '.1%')} ({fmt(s['saving_fraction_vs_economizer'], '.1%')})"),
-        ("violation agent / baseline", f"{fmt(s['agent_violation_ch_per_day'], '.3f')} / {fmt(s['baseline_violation_ch_per_day'], '.3f')} degC*h/day"),
-        ("electric agent / baseline", f"{fmt(s['agent_electric_kwh'], '.1f')} / {fmt(s['baseline_electric_kwh'], '.1f')} kWh"),
+        (
+            "TRV / wrong-sign share",
+            f"{fmt(s['trv_ch'], '.3g')} degC*h / {fmt(s['wrong_sign_fraction'], '.2%')}",
+        ),
+        (
+            "coil saving vs G36 (vs economizer)",
+            f"{fmt(s['saving_fraction'], '.1%')} ({fmt(s['saving_fraction_vs_economizer'], '.1%')})",
+        ),
+        (
+            "violation agent / baseline",
+            f"{fmt(s['agent_violation_ch_per_day'], '.3f')} / {fmt(s['baseline_violation_ch_per_day'], '.3f')} degC*h/day",
+        ),
+        (
+            "electric agent / baseline",
+            f"{fmt(s['agent_electric_kwh'], '.1f')} / {fmt(s['baseline_electric_kwh'], '.1f')} kWh",
+        ),
         ("controller version, aliases", f"{s['controller_version']} {s['controller_aliases']}"),
         ("zone model aliases", f"{s['pimodnn_aliases']}"),
         ("registry decision", f"{s['controller_decision']}"),
-    ]  # fmt: skip
+    ]
     width = max(len(r[0]) for r in rows)
     print("\n== ThermoPilot demo ==")
     for k, v in rows:

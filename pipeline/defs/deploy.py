@@ -28,8 +28,12 @@ def _good_observation(
     """A plausible observation in the site's units (the last clean row) for the shield check."""
     from pipeline.deploy.runtime import from_si
 
-    si = {"zone_temp": clean_last["zone_temp_c"], "outdoor_temp": clean_last["outdoor_temp_c"],
-          "solar": max(clean_last["solar_w_m2"], 0.0), "occupancy": clean_last["occupancy"]}  # fmt: skip
+    si = {
+        "zone_temp": clean_last["zone_temp_c"],
+        "outdoor_temp": clean_last["outdoor_temp_c"],
+        "solar": max(clean_last["solar_w_m2"], 0.0),
+        "occupancy": clean_last["occupancy"],
+    }
     return {r: from_si(v, units[r]) for r, v in si.items()} | {"timestamp": ts.isoformat()}
 
 
@@ -67,18 +71,30 @@ def deployable_controller(
     name = regime_windows.site
     card = {
         "regime": regime_windows.regime,
-        "data_span_utc": [str(regime_windows.spans.train.start_ts), str(regime_windows.spans.test.stop_ts)],
+        "data_span_utc": [
+            str(regime_windows.spans.train.start_ts),
+            str(regime_windows.spans.test.stop_ts),
+        ],
         "pimodnn_version": pimodnn_model.version,
         "ensemble_seeds": pimodnn_ensemble.seeds,
         "agent_key": sac_agent.key,
         "agent_config": sac_agent.config,
         "reward_weights": sac_agent.reward_weights,
-        "consistency": {k: consistency_report[k] for k in ("mae_c", "trv_ch", "wrong_sign_fraction")},
-        "closed_loop": {k: controller_evaluation[k] for k in ("saving_fraction", "agent_violation_ch_per_day",
-                                                               "baseline_violation_ch_per_day", "agent_electric_kwh",
-                                                               "baseline_electric_kwh")},
+        "consistency": {
+            k: consistency_report[k] for k in ("mae_c", "trv_ch", "wrong_sign_fraction")
+        },
+        "closed_loop": {
+            k: controller_evaluation[k]
+            for k in (
+                "saving_fraction",
+                "agent_violation_ch_per_day",
+                "baseline_violation_ch_per_day",
+                "agent_electric_kwh",
+                "baseline_electric_kwh",
+            )
+        },
         "dagster_run_id": context.run_id,
-    }  # fmt: skip
+    }
     min_saving = config.min_saving if config.min_saving is not None else cfg.deploy.min_saving
     key = config_key(sac_agent.key, controller_evaluation, consistency_report["mae_c"], min_saving)
     folder = deploy_dir(name) / key
@@ -100,8 +116,11 @@ def deployable_controller(
     agent = SAC.load(sac_agent.path, device="cpu")
     made = make_bundle(agent, cfg, card, folder)
     now = dt.datetime(2025, 8, 1, 14, 0, tzinfo=dt.UTC)
-    good = _good_observation({"zone_temp_c": 23.0, "outdoor_temp_c": 28.0, "solar_w_m2": 300.0, "occupancy": 3.0},
-                             bundle_spec(cfg)["units"], now)  # fmt: skip
+    good = _good_observation(
+        {"zone_temp_c": 23.0, "outdoor_temp_c": 28.0, "solar_w_m2": 300.0, "occupancy": 3.0},
+        bundle_spec(cfg)["units"],
+        now,
+    )
     gates = [
         consistency_gate(consistency_report, cfg.model.mae_threshold_c),
         closed_loop_gate(
@@ -113,9 +132,13 @@ def deployable_controller(
     shutil.copytree(folder, current)
     client = mlflow.client()
     model_name = f"{name}-controller"
-    tags = {"dagster_run_id": context.run_id, "pimodnn_versions": pimodnn_model.version,
-            "ensemble_seeds": str(pimodnn_ensemble.seeds), "data_span_utc": str(card["data_span_utc"]),
-            "agent_key": sac_agent.key}  # fmt: skip
+    tags = {
+        "dagster_run_id": context.run_id,
+        "pimodnn_versions": pimodnn_model.version,
+        "ensemble_seeds": str(pimodnn_ensemble.seeds),
+        "data_span_utc": str(card["data_span_utc"]),
+        "agent_key": sac_agent.key,
+    }
     with client.start_run(run_name=f"deployable_controller-{name}"):
         version = registry.register_controller(client, current, model_name, tags)
     decision = registry.gate_version(client, model_name, version, gates)

@@ -123,16 +123,23 @@ def drift_tick(cursor: dict[str, Any], storage_id: int | None, md: dict[str, Any
     cur = cur | {"storage_id": storage_id}
     boundary = md.get("suggested_boundary") or None
     if md["streak_days"] < md["days_required"] or boundary is None:
-        return DriftTick(cur, skip=f"ratio above {md['threshold_ratio']} for {md['streak_days']} of "
-                         f"{md['days_required']} days: no drift")  # fmt: skip
+        return DriftTick(
+            cur,
+            skip=f"ratio above {md['threshold_ratio']} for {md['streak_days']} of "
+            f"{md['days_required']} days: no drift",
+        )
     if boundary in cur["requested"]:
         return DriftTick(cur, skip=f"retrain from {boundary} already requested")
     observe = None if boundary in cur["observed"] else boundary
     if observe:
         cur = cur | {"observed": [*cur["observed"], boundary]}
     if md["days_since_boundary"] < md["min_regime_days"]:
-        return DriftTick(cur, skip=f"drift since {boundary}: the new regime holds "
-                         f"{md['days_since_boundary']:.1f} of {md['min_regime_days']} days needed", observe=observe)  # fmt: skip
+        return DriftTick(
+            cur,
+            skip=f"drift since {boundary}: the new regime holds "
+            f"{md['days_since_boundary']:.1f} of {md['min_regime_days']} days needed",
+            observe=observe,
+        )
     return DriftTick(
         cur | {"requested": [*cur["requested"], boundary]}, observe=observe, request=boundary
     )
@@ -147,12 +154,15 @@ def retrain_run_config(boundary: str, days_since: float) -> dict[str, Any]:
         "ops": {
             "regime_windows": {
                 "config": {
-                    "train_days": usable - test - val, "val_days": val, "test_days": test,
-                    "record_boundary": boundary, "regime": f"drift_{boundary}",
+                    "train_days": usable - test - val,
+                    "val_days": val,
+                    "test_days": test,
+                    "record_boundary": boundary,
+                    "regime": f"drift_{boundary}",
                 }
             }
         }
-    }  # fmt: skip
+    }
 
 
 def _latest(context: dg.SensorEvaluationContext) -> tuple[int | None, dict[str, Any]]:
@@ -174,18 +184,22 @@ def residual_drift_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResul
     tick = drift_tick(json.loads(context.cursor) if context.cursor else {}, storage_id, md)
     events = []
     if tick.observe:
-        events.append(dg.AssetObservation(
-            asset_key="model_residuals",
-            metadata={"suggested_boundary": tick.observe, "source": "residual_drift_sensor"},
-        ))  # fmt: skip
+        events.append(
+            dg.AssetObservation(
+                asset_key="model_residuals",
+                metadata={"suggested_boundary": tick.observe, "source": "residual_drift_sensor"},
+            )
+        )
     requests = []
     if tick.request:
         site = md.get("site", "site")
-        requests.append(dg.RunRequest(
-            run_key=f"{site}:{tick.request}",
-            run_config=retrain_run_config(tick.request, float(md["days_since_boundary"])),
-            tags={"thermopilot/boundary": tick.request, "thermopilot/site": site},
-        ))  # fmt: skip
+        requests.append(
+            dg.RunRequest(
+                run_key=f"{site}:{tick.request}",
+                run_config=retrain_run_config(tick.request, float(md["days_since_boundary"])),
+                tags={"thermopilot/boundary": tick.request, "thermopilot/site": site},
+            )
+        )
     return dg.SensorResult(
         run_requests=requests,
         asset_events=events,

@@ -84,9 +84,13 @@ def bundle_spec(site: SiteConfig) -> dict[str, Any]:
         "actuators": site.actuators.model_dump(),
         "units": units,
         "plausible_ranges": {r: list(site.plausible_range(r)) for r in INPUT_ROLES},
-        "obs_scaling": {"temp_center_c": agent_io.TEMP_CENTER_C, "temp_scale_c": agent_io.TEMP_SCALE_C,
-                        "solar_scale": agent_io.SOLAR_SCALE, "occ_scale": agent_io.OCC_SCALE},
-    }  # fmt: skip
+        "obs_scaling": {
+            "temp_center_c": agent_io.TEMP_CENTER_C,
+            "temp_scale_c": agent_io.TEMP_SCALE_C,
+            "solar_scale": agent_io.SOLAR_SCALE,
+            "occ_scale": agent_io.OCC_SCALE,
+        },
+    }
 
 
 def card_markdown(card: dict[str, Any]) -> str:

@@ -222,8 +222,11 @@ class DeployedController:
 
     def _safe_action(self) -> AhuAction:
         lim = self.limits
-        return AhuAction(lim.supply_airflow_min_occupied_m3s, min(lim.min_outdoor_airflow_m3s, lim.supply_airflow_min_occupied_m3s),
-                         min(max(self.comfort.occupied_low_c, lim.supply_temp_min_c), lim.supply_temp_max_c))  # fmt: skip
+        return AhuAction(
+            lim.supply_airflow_min_occupied_m3s,
+            min(lim.min_outdoor_airflow_m3s, lim.supply_airflow_min_occupied_m3s),
+            min(max(self.comfort.occupied_low_c, lim.supply_temp_min_c), lim.supply_temp_max_c),
+        )
 
     def _result(
         self,
