@@ -85,7 +85,9 @@ def env_source(
 ) -> tuple[EnvSource, EpisodeData]:
     data = episode_data(clean, spans, site)
     bundles: list[ModelBundle] = [load_bundle(d) for d in ensemble.bundle_dirs[: cfg.ensemble]]
-    src = EnvSource(data, bundles, PRESETS[cfg.reward], cfg.penalty_per_f, cfg.action_support)
+    src = EnvSource(
+        data, bundles, PRESETS[cfg.reward], cfg.penalty_per_f, cfg.action_support, cfg.margin_c
+    )
     return src, data
 
 

@@ -60,10 +60,14 @@ def step_reward(
     hour: np.ndarray,
     next_temp_c: np.ndarray,
     air: AirSide | None = None,
+    margin_c: float = 0.0,
 ) -> tuple[RewardTerms, AirSide]:
-    """Eq 10 for one step: the next temperature against the bounds of the next step's time."""
+    """Eq 10 for one step: the next temperature against the bounds of the next step's time,
+    narrowed by `margin_c` on each side (training against a margin leaves room for the
+    learned model's error; the evaluation always uses the site's own bounds)."""
     air = air or apply_action(action, site, temp_c, t_out_c, hour)
     low, high = bounds_array((hour + STEP_HOURS) % 24.0, site.comfort)
+    low, high = low + margin_c, high - margin_c
     terms = reward_terms(
         weights,
         temp_c=next_temp_c,
@@ -98,6 +102,7 @@ class ZoneCore:
     penalty_per_f: float = 0.0  # lambda: reward cost per degF of ensemble spread
     action_support: bool = False  # hold actions inside the logged data's range
     seed: int = 0
+    margin_c: float = 0.0  # comfort bounds narrowed by this in the reward (see step_reward)
 
     def __post_init__(self) -> None:
         if not self.bundles:
@@ -166,7 +171,8 @@ class ZoneCore:
         nxt = preds[self.member, np.arange(self.num_envs)]
         spread = preds.max(0) - preds.min(0)
         terms, _ = step_reward(
-            self.weights, d.site, a, self.prev_action, self.temp, w[:, 0], hour, nxt, air
+            self.weights, d.site, a, self.prev_action, self.temp, w[:, 0], hour, nxt, air,
+            self.margin_c,
         )
         reward = terms.total - self.penalty_per_f * spread * F_PER_K
         self.t += 1

@@ -36,6 +36,7 @@ class EnvSource:
     weights: RewardWeights = DEFAULT
     penalty_per_f: float = 0.0
     action_support: bool = False
+    margin_c: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def core(self, num_envs: int, seed: int = 0) -> ZoneCore:
@@ -47,6 +48,7 @@ class EnvSource:
             self.penalty_per_f,
             self.action_support,
             seed,
+            self.margin_c,
         )
 
 

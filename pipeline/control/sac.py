@@ -53,6 +53,9 @@ class SacConfig:
     """lambda: reward cost per degF of the members' spread of the next temperature"""
     action_support: bool = False
     """hold actions inside the range of the logged actions"""
+    margin_c: float = 0.0
+    """train against the comfort bounds narrowed by this much on each side (degC), so the
+    learned model's error does not carry the agent out of the real bounds"""
     ent_coef: str = "auto_0.01"
     """SAC's entropy coefficient, tuned from this start: the rewards are O(0.01-0.1) per step,
     so SB3's default start of 1.0 would drown them in the entropy bonus for most of training"""
