@@ -77,6 +77,18 @@ def _build(target: Path) -> None:
         Path(tmp).unlink(missing_ok=True)
 
 
+def _keep_large_blocks_in_heap() -> None:
+    """Each batch allocates and frees ~40 MB of saved states. glibc serves blocks that large by
+    mmap, so every batch paid ~5000 page faults (a quarter of an epoch's time); a higher mmap
+    threshold reuses the heap instead. glibc only; elsewhere nothing changes."""
+    try:
+        libc = ctypes.CDLL(None)
+        libc.mallopt(-3, 1 << 28)  # M_MMAP_THRESHOLD: 256 MiB
+        libc.mallopt(-1, 1 << 29)  # M_TRIM_THRESHOLD: keep freed memory for the next batch
+    except (OSError, AttributeError):
+        pass
+
+
 @cache
 def library() -> ctypes.CDLL | None:
     """The compiled rollout, or None (PyTorch loop) when it cannot be built or is disabled."""
@@ -86,7 +98,9 @@ def library() -> ctypes.CDLL | None:
         target = cache_dir() / f"rollout-{_source_key()}.so"
         if not target.is_file():
             _build(target)
-        return ctypes.CDLL(str(target))
+        lib = ctypes.CDLL(str(target))
+        _keep_large_blocks_in_heap()
+        return lib
     except (OSError, subprocess.CalledProcessError) as e:
         detail = getattr(e, "stderr", "") or str(e)
         warnings.warn(
