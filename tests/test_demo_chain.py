@@ -1,6 +1,7 @@
 """The demo chain for real on a short span: EnergyPlus virtual site -> DuckDB ingest ->
 clean_15min -> regime_windows -> pimodnn_model (MLflow run + registered version) ->
-consistency_report with its blocking checks."""
+consistency_report with its blocking checks -> ensemble -> a short SAC run -> closed loop on
+EnergyPlus -> the controller bundle and the registry."""
 
 from __future__ import annotations
 
@@ -16,6 +17,23 @@ from pipeline.defs import model as model_defs
 from pipeline.defs.resources import resources
 from pipeline.paths import PROJECT_ROOT
 
+# control and deploy at test size: a few hundred transitions, one day of closed loop
+SMALL_CONTROL = {
+    "pimodnn_ensemble": {"config": {"members": 2}},
+    "sac_agent": {
+        "config": {
+            "timesteps": 640,
+            "num_envs": 4,
+            "learning_starts": 128,
+            "batch_size": 64,
+            "hidden": 32,
+            "ensemble": 2,
+        }
+    },
+    "controller_evaluation": {"config": {"days": 1}},
+    "deployable_controller": {"config": {"min_saving": -10.0}},
+}
+
 
 @pytest.mark.slow
 def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> None:
@@ -28,6 +46,7 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
             "virtual_site_trends": {"config": {"days": 12, "start": "2025-06-24"}},
             "regime_windows": {"config": {"train_days": 3, "val_days": 1, "test_days": 1}},
             "pimodnn_model": {"config": {"epochs": 3}},
+            **SMALL_CONTROL,
             "prior_value_study": {
                 "config": {
                     "train_days": [2, 3],
@@ -110,6 +129,77 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
         (isolated_state / "assets" / "consistency_report" / "__all__.json").read_text()
     )
     assert stored["value"]["model_version"] == registered["version"]
+
+
+def _lenient_site(tmp: Path) -> Path:
+    """The virtual site with gates a test-sized model and agent can pass, so every asset runs."""
+    text = (PROJECT_ROOT / "sites" / "virtual_office.toml").read_text()
+    text += "\n[model]\nmae_threshold_c = 5.0\n\n[control]\nmax_violation_ch_per_day = 1000.0\n"
+    path = tmp / "virtual_office_lenient.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.slow
+def test_a_short_sac_run_end_to_end_through_the_assets(
+    tmp_path: Path, isolated_state: Path
+) -> None:
+    from pipeline.defs.io_manager import JsonIOManager
+    from pipeline.defs.site_resource import SiteResource
+
+    defs = load_defs()
+    res = {**resources(), "site": SiteResource(site_file=str(_lenient_site(tmp_path)))}
+    run_config = {
+        "ops": {
+            "virtual_site_trends": {"config": {"days": 16, "start": "2025-06-24"}},
+            "regime_windows": {"config": {"train_days": 5, "val_days": 2, "test_days": 2}},
+            "pimodnn_model": {"config": {"epochs": 3}},
+            **SMALL_CONTROL,
+        }
+    }
+    selection = dg.AssetSelection.groups(
+        "ingest", "model", "control", "deploy"
+    ) - dg.AssetSelection.assets("prior_value_study", "model_guideline", "model_residuals")
+    with dg.instance_for_test() as instance:
+        result = dg.materialize(
+            [*defs.assets, *defs.asset_checks],  # type: ignore[misc]
+            instance=instance,
+            resources=res,
+            run_config=run_config,
+            selection=selection,
+        )
+        assert result.success
+    io = JsonIOManager()
+    agent = io.value(dg.AssetKey("sac_agent"))
+    assert Path(agent.path).is_file() and agent.curve and agent.term_scales["baseline"]["bonus"] > 0
+    ev = io.value(dg.AssetKey("controller_evaluation"))
+    contract = {
+        "days",
+        "dates",
+        "saving_fraction",
+        "agent_violation_ch_per_day",
+        "baseline_violation_ch_per_day",
+        "agent_coil_kwh",
+        "baseline_coil_kwh",
+        "agent_peak_kw",
+        "baseline_peak_kw",
+        "saving_fraction_vs_economizer",
+        "agent_fan_kwh",
+        "baseline_fan_kwh",
+        "agent_electric_kwh",
+        "baseline_electric_kwh",
+        "model_gap",
+        "generalisation",
+        "per_day",
+    }
+    assert contract <= set(ev) and ev["days"] == 1 and len(ev["per_day"]) == 1
+    spans = io.value(dg.AssetKey("regime_windows")).spans
+    assert ev["dates"][0] >= str(spans.val.stop_ts.tz_convert("America/New_York").date())
+    dep = io.value(dg.AssetKey("deployable_controller"))
+    assert (Path(dep["bundle"]) / "policy.onnx").is_file() and dep["aliases"]["candidate"] == dep[
+        "version"
+    ]
+    assert dep["pimodnn_aliases"]["production"] is not None  # its consistency checks passed
 
 
 def test_site_file_of_the_demo_is_the_virtual_one() -> None:

@@ -49,9 +49,12 @@ ASSETS = [
 
 def _materialize(instance, resources, run_config=None, selection=None) -> dg.ExecuteInProcessResult:
     return dg.materialize(
-        ASSETS, instance=instance, resources=resources, run_config=run_config or {},
+        ASSETS,
+        instance=instance,
+        resources=resources,
+        run_config=run_config or {},
         selection=selection,
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.slow
@@ -72,8 +75,12 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
         "mlflow": MlflowResource(),
         "io_manager": JsonIOManager(),
     }
-    first = {"ops": {"regime_windows": {"config": {"train_days": 18, "val_days": 4, "test_days": 4}},
-                     "pimodnn_model": {"config": {"epochs": 40, "patience": 6}}}}  # fmt: skip
+    first = {
+        "ops": {
+            "regime_windows": {"config": {"train_days": 18, "val_days": 4, "test_days": 4}},
+            "pimodnn_model": {"config": {"epochs": 40, "patience": 6}},
+        }
+    }
     with dg.instance_for_test() as instance:
         # June only: people in the office, the model fits, residuals stay low
         shutil.copy(june, landing / june.name)

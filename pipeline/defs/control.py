@@ -91,10 +91,16 @@ class AgentConfig(dg.Config):
 
     timesteps: int | None = None
     num_envs: int | None = None
+    hidden: int | None = None
+    batch_size: int | None = None
+    learning_starts: int | None = None
+    buffer_size: int | None = None
     gradient_steps: int | None = None
     ensemble: int | None = None
     penalty_per_f: float | None = None
     measured_share: float | None = None
+    margin_c: float | None = None
+    action_support: bool | None = None
     reward: str | None = None
     seed: int = 0
 
