@@ -22,7 +22,10 @@ def _best_rule(ri: list[dict[str, Any]], metric: str) -> tuple[str, float] | Non
 
 
 def guideline(
-    metrics: dict[str, Any], mae_threshold_c: float, study_ri: list[dict[str, Any]] | None
+    metrics: dict[str, Any],
+    mae_threshold_c: float,
+    study_ri: list[dict[str, Any]] | None,
+    generalisation: dict[str, Any] | None = None,
 ) -> list[dict[str, str]]:
     accurate = metrics["mae_c"] <= mae_threshold_c
     consistent = metrics["trv_ch"] == 0 and metrics["wrong_sign_fraction"] == 0
@@ -58,14 +61,26 @@ def guideline(
             else f"the study has no rule importance on {metric}"
         )
         steps.append({"step": "3. which prior to add", "status": FAIL, "why": why})
-    steps.append(
-        {
-            "step": "4. agent generalises",
-            "status": TODO,
-            "why": "no agent trained yet (sac_agent and controller_evaluation come with the control milestone)",
-        }
-    )
+    steps.append(_step_4(generalisation))
     return steps
+
+
+def _step_4(gen: dict[str, Any] | None) -> dict[str, str]:
+    """Does the agent keep comfort on days outside its training days' outdoor range?"""
+    name = "4. agent generalises"
+    if gen is None:
+        return {"step": name, "status": TODO, "why": "no closed-loop evaluation of an agent yet"}
+    days = gen.get("days_outside", [])
+    lo, hi = gen.get("train_outdoor_range_c", [None, None])
+    if not days:
+        why = f"no evaluation day left the training range {lo}..{hi} degC outdoors: untested"
+        return {"step": name, "status": TODO, "why": why}
+    a, b = gen["agent"], gen["baseline"]
+    why = (
+        f"{len(days)} day(s) outside {lo}..{hi} degC: violation {a['comfort_violation_ch_per_day']:.3f} "
+        f"vs baseline {b['comfort_violation_ch_per_day']:.3f} degC*h/day, saving {gen['saving_fraction']:.1%}"
+    )
+    return {"step": name, "status": PASS if gen["status"] == "pass" else FAIL, "why": why}
 
 
 def guideline_markdown(steps: list[dict[str, str]]) -> str:

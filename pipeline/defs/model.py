@@ -324,17 +324,21 @@ def consistency_report(
     kinds={"python"},
     description="The paper's four-step guideline (Figure 15) as a verdict: accurate enough, "
     "physically consistent, which prior to add (from the prior-value study's rule importance), "
-    "and whether the agent generalises (pending until the control group exists).",
+    "and whether the agent generalises (the closed loop's days outside the training range).",
 )
 def model_guideline(
     context: dg.AssetExecutionContext,
     consistency_report: dict[str, Any],
     prior_value_study: dict[str, Any],
+    controller_evaluation: dict[str, Any],
 ) -> dg.Output[list[dict[str, str]]]:
     from pipeline.consistency.guideline import guideline, guideline_markdown
 
     steps = guideline(
-        consistency_report, consistency_report["mae_threshold_c"], prior_value_study.get("ri")
+        consistency_report,
+        consistency_report["mae_threshold_c"],
+        prior_value_study.get("ri"),
+        controller_evaluation.get("generalisation"),
     )
     for s in steps:
         context.log.info(f"{s['step']}: {s['status']} ({s['why']})")
