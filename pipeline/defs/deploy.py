@@ -41,6 +41,91 @@ class DeployConfig(dg.Config):
     min_saving: float | None = None  # default: the site file's [deploy] min_saving
 
 
+CLOSED_LOOP_CARD = (
+    "saving_fraction",
+    "agent_violation_ch_per_day",
+    "baseline_violation_ch_per_day",
+    "agent_electric_kwh",
+    "baseline_electric_kwh",
+)
+
+
+def _card(
+    rw: RegimeWindows,
+    model: ModelRef,
+    ens: EnsembleRef,
+    agent: AgentRef,
+    report: dict[str, Any],
+    evaluation: dict[str, Any],
+    run_id: str,
+) -> dict[str, Any]:
+    """The model card: what the controller was made from and how it did."""
+    return {
+        "regime": rw.regime,
+        "data_span_utc": [str(rw.spans.train.start_ts), str(rw.spans.test.stop_ts)],
+        "pimodnn_version": model.version,
+        "ensemble_seeds": ens.seeds,
+        "agent_key": agent.key,
+        "agent_config": agent.config,
+        "reward_weights": agent.reward_weights,
+        "consistency": {k: report[k] for k in ("mae_c", "trv_ch", "wrong_sign_fraction")},
+        "closed_loop": {k: evaluation[k] for k in CLOSED_LOOP_CARD},
+        "dagster_run_id": run_id,
+    }
+
+
+def _gates(
+    folder: Path,
+    cfg: Any,
+    report: dict[str, Any],
+    evaluation: dict[str, Any],
+    min_saving: float,
+    onnx_diff: float,
+) -> list[Any]:
+    from pipeline.deploy.build import check_bundle
+    from pipeline.deploy.bundle import bundle_spec
+    from pipeline.deploy.gate import closed_loop_gate, consistency_gate
+
+    now = dt.datetime(2025, 8, 1, 14, 0, tzinfo=dt.UTC)  # an occupied hour, for the shield test
+    si = {"zone_temp_c": 23.0, "outdoor_temp_c": 28.0, "solar_w_m2": 300.0, "occupancy": 3.0}
+    good = _good_observation(si, bundle_spec(cfg)["units"], now)
+    limit = evaluation["comfort_limit_ch_per_day"]
+    return [
+        consistency_gate(report, cfg.model.mae_threshold_c),
+        closed_loop_gate(evaluation, limit, min_saving),
+        check_bundle(folder, onnx_diff, good, now),
+    ]
+
+
+def _install_current(folder: Path, site: str) -> Path:
+    current = deploy_dir(site) / "current"
+    shutil.rmtree(current, ignore_errors=True)
+    shutil.copytree(folder, current)
+    return current
+
+
+def _register(
+    mlflow: Any, current: Path, site: str, gates: list[Any], tags: dict[str, str]
+) -> dict[str, Any]:
+    from pipeline.deploy import registry
+
+    client = mlflow.client()
+    model_name = f"{site}-controller"
+    with client.start_run(run_name=f"deployable_controller-{site}"):
+        version = registry.register_controller(client, current, model_name, tags)
+    decision = registry.gate_version(client, model_name, version, gates)
+    return {
+        "bundle": str(current),
+        "model_name": model_name,
+        "version": version,
+        "aliases": registry.aliases(client, model_name),
+        "pimodnn_aliases": registry.aliases(client, f"{site}-pimodnn"),
+        "gates": [g.to_dict() for g in gates],
+        "production": decision.production,
+        "decision": decision.summary,
+    }
+
+
 @dg.asset(
     group_name="deploy",
     kinds={"onnx", "mlflow"},
@@ -62,76 +147,43 @@ def deployable_controller(
 ) -> dg.Output[dict[str, Any]]:
     from stable_baselines3 import SAC
 
-    from pipeline.deploy import registry
-    from pipeline.deploy.build import check_bundle
-    from pipeline.deploy.bundle import bundle_spec, make_bundle
-    from pipeline.deploy.gate import closed_loop_gate, consistency_gate
+    from pipeline.deploy.bundle import make_bundle
 
     cfg = site.load()
     name = regime_windows.site
-    card = {
-        "regime": regime_windows.regime,
-        "data_span_utc": [
-            str(regime_windows.spans.train.start_ts),
-            str(regime_windows.spans.test.stop_ts),
-        ],
-        "pimodnn_version": pimodnn_model.version,
-        "ensemble_seeds": pimodnn_ensemble.seeds,
-        "agent_key": sac_agent.key,
-        "agent_config": sac_agent.config,
-        "reward_weights": sac_agent.reward_weights,
-        "consistency": {
-            k: consistency_report[k] for k in ("mae_c", "trv_ch", "wrong_sign_fraction")
-        },
-        "closed_loop": {
-            k: controller_evaluation[k]
-            for k in (
-                "saving_fraction",
-                "agent_violation_ch_per_day",
-                "baseline_violation_ch_per_day",
-                "agent_electric_kwh",
-                "baseline_electric_kwh",
-            )
-        },
-        "dagster_run_id": context.run_id,
-    }
     min_saving = config.min_saving if config.min_saving is not None else cfg.deploy.min_saving
     key = config_key(sac_agent.key, controller_evaluation, consistency_report["mae_c"], min_saving)
     folder = deploy_dir(name) / key
     done = deploy_dir(name) / f"{key}.registered.json"  # beside the bundle: its files are summed
-    current = deploy_dir(name) / "current"
     if done.exists() and folder.exists():
         out: dict[str, Any] = json.loads(done.read_text())
-        shutil.rmtree(current, ignore_errors=True)
-        shutil.copytree(folder, current)
+        current = _install_current(folder, name)
         context.log.info(f"deployable_controller: cached bundle {key} (version {out['version']})")
-        return dg.Output(
-            out,
-            metadata={
-                "cached": True,
-                "version": out["version"],
-                "bundle": dg.MetadataValue.path(str(current)),
-            },
-        )
-    agent = SAC.load(sac_agent.path, device="cpu")
-    made = make_bundle(agent, cfg, card, folder)
-    now = dt.datetime(2025, 8, 1, 14, 0, tzinfo=dt.UTC)
-    good = _good_observation(
-        {"zone_temp_c": 23.0, "outdoor_temp_c": 28.0, "solar_w_m2": 300.0, "occupancy": 3.0},
-        bundle_spec(cfg)["units"],
-        now,
+        md = {
+            "cached": True,
+            "version": out["version"],
+            "bundle": dg.MetadataValue.path(str(current)),
+        }
+        return dg.Output(out, metadata=md)
+    card = _card(
+        regime_windows,
+        pimodnn_model,
+        pimodnn_ensemble,
+        sac_agent,
+        consistency_report,
+        controller_evaluation,
+        context.run_id,
     )
-    gates = [
-        consistency_gate(consistency_report, cfg.model.mae_threshold_c),
-        closed_loop_gate(
-            controller_evaluation, controller_evaluation["comfort_limit_ch_per_day"], min_saving
-        ),
-        check_bundle(folder, made["onnx_max_abs_diff"], good, now),
-    ]
-    shutil.rmtree(current, ignore_errors=True)
-    shutil.copytree(folder, current)
-    client = mlflow.client()
-    model_name = f"{name}-controller"
+    made = make_bundle(SAC.load(sac_agent.path, device="cpu"), cfg, card, folder)
+    gates = _gates(
+        folder,
+        cfg,
+        consistency_report,
+        controller_evaluation,
+        min_saving,
+        made["onnx_max_abs_diff"],
+    )
+    current = _install_current(folder, name)
     tags = {
         "dagster_run_id": context.run_id,
         "pimodnn_versions": pimodnn_model.version,
@@ -139,30 +191,21 @@ def deployable_controller(
         "data_span_utc": str(card["data_span_utc"]),
         "agent_key": sac_agent.key,
     }
-    with client.start_run(run_name=f"deployable_controller-{name}"):
-        version = registry.register_controller(client, current, model_name, tags)
-    decision = registry.gate_version(client, model_name, version, gates)
-    out = {
-        "bundle": str(current),
-        "model_name": model_name,
-        "version": version,
-        "aliases": registry.aliases(client, model_name),
-        "pimodnn_aliases": registry.aliases(client, f"{name}-pimodnn"),
-        "gates": [g.to_dict() for g in gates],
-        "production": decision.production,
-        "decision": decision.summary,
-    }
+    out = _register(mlflow, current, name, gates, tags)
     done.write_text(json.dumps(out, indent=1, default=str))
-    context.log.info(f"{model_name} v{version}: {decision.summary}; aliases {out['aliases']}")
+    context.log.info(
+        f"{out['model_name']} v{out['version']}: {out['decision']}; aliases {out['aliases']}"
+    )
     return dg.Output(
         out,
         metadata={
             "bundle": dg.MetadataValue.path(str(current)),
-            "version": version,
-            "production": decision.production,
-            "decision": decision.summary,
+            "version": out["version"],
+            "production": out["production"],
+            "decision": out["decision"],
             "aliases": dg.MetadataValue.json(out["aliases"]),
             "gates": dg.MetadataValue.json(out["gates"]),
             "onnx_max_abs_diff": made["onnx_max_abs_diff"],
+            "cached": False,
         },
     )

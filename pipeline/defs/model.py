@@ -161,23 +161,12 @@ def pimodnn_model(
     clean_15min: CleanTable,
     regime_windows: RegimeWindows,
 ) -> dg.Output[ModelRef]:
-    from pipeline.modnn.config import ModelConfig
-    from pipeline.modnn.io import save_bundle
-    from pipeline.modnn.provenance import provenance
-    from pipeline.modnn.registry import log_and_register
     from pipeline.modnn.train import fit, format_progress
 
     if regime_windows.clean_sha256 != clean_15min.sha256:
         raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
     clean = _load_clean(clean_15min)
-    model_cfg = ModelConfig(
-        variant=config.variant,  # type: ignore[arg-type]
-        seed=config.seed,
-        epochs=config.epochs,
-        patience=config.patience,
-        threads=config.threads,
-    )
-
+    model_cfg = _model_config(config)
     site = regime_windows.site
     key = config_key(model_cfg.to_dict(), regime_windows.spans.to_dict(), clean_15min.sha256)
     cache = _model_dir(site) / "fits" / key
@@ -185,49 +174,78 @@ def pimodnn_model(
         ref = ModelRef.from_dict(json.loads((cache / "ref.json").read_text()))
         context.log.info(f"pimodnn_model: cached fit {key} (version {ref.version}), not refitted")
         _copy_current(cache, site)
-        return dg.Output(
-            ref, metadata={"cached": True, "model_version": ref.version, "cache_key": key}
-        )
+        md: dict[str, Any] = {"cached": True, "model_version": ref.version, "cache_key": key}
+        return dg.Output(ref, metadata=md)
 
     def progress(stats: Any, eta: float) -> None:
         context.log.info(format_progress(stats, eta, model_cfg.epochs))
 
     result = fit(clean, regime_windows.spans, model_cfg, progress=progress)
-    # what this fit is a function of (its declared upstream, pinned by hash), for MLflow
-    prov = provenance(clean, model_cfg, regime_windows.spans)
-    bundle_dir = save_bundle(result.bundle, cache)
-    _copy_current(cache, site)
-    ref = log_and_register(
-        mlflow.client(),
-        result,
-        bundle_dir,
-        model_name=f"{site}-pimodnn",
-        run_name=f"{config.variant}-seed{config.seed}",
-        extra_params={
-            "site": site,
-            "regime_windows": regime_windows.to_dict(),
-            "data_sha256": prov["data_sha256"],
-            "provenance": prov,
-        },
-    )
-    from pipeline.deploy.registry import set_candidate
-
-    set_candidate(mlflow.client(), ref.model_name, ref.version)  # every new version
-    (cache / "ref.json").write_text(json.dumps(ref.to_dict(), indent=1))
+    ref = _log_fit(mlflow, result, clean, model_cfg, regime_windows, cache, config)
     s = result.summary()
     return dg.Output(
         ref,
         metadata={
             **{k: v for k, v in s.items() if isinstance(v, int | float | str | bool)},
+            "cached": False,
             "mlflow_run_id": ref.run_id,
             "registered_model": ref.model_name,
             "model_version": ref.version,
-            "bundle": dg.MetadataValue.path(str(bundle_dir)),
+            "bundle": dg.MetadataValue.path(str(cache)),
             "loss_curves": dg.MetadataValue.md(
                 plots.markdown_image(_loss_png(result), "loss curves")
             ),
         },
     )
+
+
+def _model_config(config: ModelTrainingConfig) -> Any:
+    from pipeline.modnn.config import ModelConfig
+
+    return ModelConfig(
+        variant=config.variant,  # type: ignore[arg-type]
+        seed=config.seed,
+        epochs=config.epochs,
+        patience=config.patience,
+        threads=config.threads,
+    )
+
+
+def _log_fit(
+    mlflow: MlflowResource,
+    result: Any,
+    clean: pd.DataFrame,
+    model_cfg: Any,
+    rw: RegimeWindows,
+    cache: Path,
+    config: ModelTrainingConfig,
+) -> ModelRef:
+    """Save the bundle in its cache folder, log and register it (`candidate`), remember it."""
+    from pipeline.deploy.registry import set_candidate
+    from pipeline.modnn.io import save_bundle
+    from pipeline.modnn.provenance import provenance
+    from pipeline.modnn.registry import log_and_register
+
+    # what this fit is a function of (its declared upstream, pinned by hash), for MLflow
+    prov = provenance(clean, model_cfg, rw.spans)
+    bundle_dir = save_bundle(result.bundle, cache)
+    _copy_current(cache, rw.site)
+    ref = log_and_register(
+        mlflow.client(),
+        result,
+        bundle_dir,
+        model_name=f"{rw.site}-pimodnn",
+        run_name=f"{config.variant}-seed{config.seed}",
+        extra_params={
+            "site": rw.site,
+            "regime_windows": rw.to_dict(),
+            "data_sha256": prov["data_sha256"],
+            "provenance": prov,
+        },
+    )
+    set_candidate(mlflow.client(), ref.model_name, ref.version)  # every new version
+    (cache / "ref.json").write_text(json.dumps(ref.to_dict(), indent=1))
+    return ref
 
 
 def _copy_current(bundle_dir: Path, site: str) -> None:
