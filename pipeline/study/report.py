@@ -248,10 +248,12 @@ def write_report(result: dict[str, Any], out_dir: Path, title: str) -> dict[str,
     found = findings(df, result["ri"])
     summary = (
         df.groupby(["variant", "train_days"])
-        .agg(
-            mae_c=("mae_c", "median"),
-            trv_ch=("trv_ch", "median"),
-            wrong_sign=("wrong_sign_fraction", "median"),
+        .agg(  # seed means and their spread (population std over seeds)
+            mae_c=("mae_c", "mean"),
+            mae_c_std=("mae_c", lambda v: float(np.std(v))),
+            trv_ch=("trv_ch", "mean"),
+            trv_ch_std=("trv_ch", lambda v: float(np.std(v))),
+            wrong_sign=("wrong_sign_fraction", "mean"),
             runs=("seed", "count"),
         )
         .reset_index()
@@ -261,7 +263,8 @@ def write_report(result: dict[str, Any], out_dir: Path, title: str) -> dict[str,
         "",
         f"{len(df)} runs: variants {', '.join(df['variant'].unique())}; training days "
         f"{', '.join(map(str, sorted(df['train_days'].unique())))}; "
-        f"{df['seed'].nunique()} seed(s); one fixed test span. Medians over seeds:",
+        f"{df['seed'].nunique()} seed(s); one fixed test span. Means over seeds, with the "
+        "standard deviation over seeds (`_std`):",
         "",
         summary.to_markdown(index=False, floatfmt=".4g"),
         "",
