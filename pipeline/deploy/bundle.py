@@ -78,8 +78,9 @@ def bundle_spec(site: SiteConfig) -> dict[str, Any]:
         "policy": "policy.onnx",
         "observation": list(agent_io.OBS_NAMES),
         "action": ["supply_airflow", "outdoor_airflow", "supply_temp"],
-        "action_mapping": "a in [-1, 1] -> (a + 1) / 2 over [0, Q_max] m3/s, [0, Q_max] m3/s, "
-        "[T_min, T_max] degC; then Table 2 by local time, Q_out <= Q_sup, min outdoor air occupied",
+        "action_mapping": f"airflows: a < {agent_io.OFF_BELOW} is off, then linear to Q_max m3/s; "
+        "T_sup: (a + 1) / 2 over [T_min, T_max] degC; then Table 2 by local time, "
+        "Q_out <= Q_sup, the minimum outdoor air while occupied",
         "comfort": site.comfort.model_dump(),
         "actuators": site.actuators.model_dump(),
         "units": units,

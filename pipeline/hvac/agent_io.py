@@ -39,24 +39,39 @@ SOLAR_SCALE = 1000.0
 OCC_SCALE = 10.0
 
 
+# The lowest tenth of each airflow action's range means "off" (fan stopped, damper shut), as
+# a VAV fan does not run at a sliver of its speed: without it a policy could never reach the
+# baseline's fan-off nights, since a tanh-squashed action never hits -1 exactly.
+OFF_BELOW = -0.8
+
+
+def _airflow(a: np.ndarray, q_max: float) -> np.ndarray:
+    return np.maximum(a - OFF_BELOW, 0.0) / (1.0 - OFF_BELOW) * q_max
+
+
+def _airflow_action(q: np.ndarray, q_max: float) -> np.ndarray:
+    return np.where(q > 0.0, OFF_BELOW + q / q_max * (1.0 - OFF_BELOW), (OFF_BELOW - 1.0) / 2.0)
+
+
 def to_setpoints(action: ArrayLike, limits: Actuators) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """[-1, 1]^3 -> (Q_sup, Q_out in [0, Q_max] m3/s, T_sup in [T_min, T_max] degC), linear.
-    Values outside [-1, 1] map outside the ranges (the clip and the action penalty see them)."""
+    """[-1, 1]^3 -> (Q_sup, Q_out in [0, Q_max] m3/s, T_sup in [T_min, T_max] degC): airflows
+    0 below OFF_BELOW then linear, T_sup linear. Values above 1 map above the ranges (the clip
+    and the action penalty see them)."""
     a = np.asarray(action, dtype=float).reshape(-1, N_ACTIONS)
-    half = (a + 1.0) / 2.0
     q_max = limits.supply_airflow_max_m3s
     t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
-    return half[:, 0] * q_max, half[:, 1] * q_max, t_lo + half[:, 2] * (t_hi - t_lo)
+    t_sup = t_lo + (a[:, 2] + 1.0) / 2.0 * (t_hi - t_lo)
+    return _airflow(a[:, 0], q_max), _airflow(a[:, 1], q_max), t_sup
 
 
 def from_setpoints(setpoints: ArrayLike, limits: Actuators) -> np.ndarray:
     """The inverse of `to_setpoints`: (N, 3) logged Q_sup, Q_out [m3/s], T_sup [degC] as
-    normalised actions (N, 3)."""
+    normalised actions (N, 3); a zero airflow maps to the middle of the "off" band."""
     sp = np.asarray(setpoints, dtype=float).reshape(-1, N_ACTIONS)
     q_max = limits.supply_airflow_max_m3s
     t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
-    half = np.stack([sp[:, 0] / q_max, sp[:, 1] / q_max, (sp[:, 2] - t_lo) / (t_hi - t_lo)], -1)
-    return 2.0 * half - 1.0
+    t = 2.0 * (sp[:, 2] - t_lo) / (t_hi - t_lo) - 1.0
+    return np.stack([_airflow_action(sp[:, 0], q_max), _airflow_action(sp[:, 1], q_max), t], -1)
 
 
 def _temp(t: ArrayLike) -> np.ndarray:
