@@ -21,7 +21,7 @@ from pipeline.constants import STEP_HOURS
 from pipeline.control.episodes import EPISODE_STEPS, EpisodeData
 from pipeline.control.reward import DEFAULT, F_PER_K, RewardTerms, RewardWeights, reward_terms
 from pipeline.hvac import agent_io
-from pipeline.hvac.ahu import clip_arrays, mixed_temp_c, supply_load_w
+from pipeline.hvac.ahu import clip_arrays, coil_deadband, mixed_temp_c, supply_load_w
 from pipeline.hvac.comfort import bounds_array, occupied_array
 from pipeline.modnn.stepper import StepState, ZoneStepper
 from pipeline.modnn.train import ModelBundle
@@ -43,8 +43,9 @@ def apply_action(
     limits = site.actuators
     wanted = agent_io.to_setpoints(action, limits)
     applied = clip_arrays(*wanted, limits, occupied_array(hour, site.comfort), min_outdoor_air=True)
-    q_sup, q_out, t_sup = applied
+    q_sup, q_out, t_set = applied
     t_mix = mixed_temp_c(q_sup, q_out, temp_c, t_out_c)
+    t_sup = coil_deadband(t_set, t_mix)  # the clip's cut is l_a; the deadband is the AHU's own
     return AirSide(
         wanted, applied, supply_load_w(q_sup, t_sup, t_mix), supply_load_w(q_sup, t_sup, temp_c)
     )
@@ -171,7 +172,15 @@ class ZoneCore:
         nxt = preds[self.member, np.arange(self.num_envs)]
         spread = preds.max(0) - preds.min(0)
         terms, _ = step_reward(
-            self.weights, d.site, a, self.prev_action, self.temp, w[:, 0], hour, nxt, air,
+            self.weights,
+            d.site,
+            a,
+            self.prev_action,
+            self.temp,
+            w[:, 0],
+            hour,
+            nxt,
+            air,
             self.margin_c,
         )
         reward = terms.total - self.penalty_per_f * spread * F_PER_K

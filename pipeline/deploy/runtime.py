@@ -197,7 +197,14 @@ class DeployedController:
             hour = local_hour(site_obs.local_time)
             if a is not None:
                 wanted = agent_io.to_setpoints(a, self.limits)
-                action = setpoints(a, hour, self.comfort, self.limits)
+                action = setpoints(
+                    a,
+                    hour,
+                    self.comfort,
+                    self.limits,
+                    site_obs.zone_temp_c,
+                    site_obs.outdoor_temp_c,
+                )
                 self.prev, decided = a, "policy"
                 raw = (float(wanted[0][0]), float(wanted[1][0]), float(wanted[2][0]))
             else:

@@ -116,6 +116,19 @@ def clip_arrays(
     return q_sup, q_out, t_sup
 
 
+# Between its heating and cooling coils an AHU has a deadband: a supply-temperature setpoint
+# within this much of the mixed air leaves both coils off and the supply air is the mixed air.
+COIL_DEADBAND_K = 1.0
+
+
+def coil_deadband(
+    supply_temp_c: ArrayLike, mixed_temp_c: ArrayLike, band_k: float = COIL_DEADBAND_K
+) -> np.ndarray:
+    """The supply temperature the AHU delivers for a setpoint: the mixed air inside the band."""
+    t_sup, t_mix = np.asarray(supply_temp_c, dtype=float), np.asarray(mixed_temp_c, dtype=float)
+    return np.where(np.abs(t_sup - t_mix) < band_k, t_mix, t_sup)
+
+
 def clip_action(
     action: AhuAction, limits: Actuators, occupied: bool, min_outdoor_air: bool = False
 ) -> AhuAction:

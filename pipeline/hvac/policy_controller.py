@@ -12,18 +12,36 @@ from collections.abc import Callable
 import numpy as np
 
 from pipeline.hvac import agent_io
-from pipeline.hvac.ahu import AhuAction, SiteObservation, clip_arrays
+from pipeline.hvac.ahu import (
+    AhuAction,
+    SiteObservation,
+    clip_arrays,
+    coil_deadband,
+    mixed_temp_c,
+)
 from pipeline.hvac.comfort import local_hour, occupied_array
 from pipeline.site.config import Actuators, Comfort
 
 Policy = Callable[[np.ndarray], np.ndarray]  # (N, N_OBS) float32 -> (N, 3) in [-1, 1]
 
 
-def setpoints(action: np.ndarray, hour: float, comfort: Comfort, limits: Actuators) -> AhuAction:
-    """A normalised action as the AHU setpoints the site accepts at this local hour."""
+def setpoints(
+    action: np.ndarray,
+    hour: float,
+    comfort: Comfort,
+    limits: Actuators,
+    zone_temp_c: float | None = None,
+    outdoor_temp_c: float | None = None,
+) -> AhuAction:
+    """A normalised action as the AHU setpoints the site accepts at this local hour; with the
+    zone and outdoor temperatures, a supply setpoint inside the coil deadband around the mixed
+    air becomes the mixed air (both coils off), as in the training environment."""
     wanted = agent_io.to_setpoints(action, limits)
     occupied = occupied_array(np.array([hour]), comfort)
     q_sup, q_out, t_sup = clip_arrays(*wanted, limits, occupied, min_outdoor_air=True)
+    if zone_temp_c is not None and outdoor_temp_c is not None:
+        t_sup = coil_deadband(t_sup, mixed_temp_c(q_sup, q_out, zone_temp_c, outdoor_temp_c))
+        t_sup = np.clip(t_sup, limits.supply_temp_min_c, limits.supply_temp_max_c)
     return AhuAction(float(q_sup[0]), float(q_out[0]), float(t_sup[0]))
 
 
@@ -48,4 +66,5 @@ class PolicyController:
     def act(self, obs: SiteObservation) -> AhuAction:
         a = np.clip(np.asarray(self.policy(self.observe(obs)), float).reshape(-1)[:3], -1, 1)
         self.prev = a
-        return setpoints(a, local_hour(obs.local_time), self.comfort, self.limits)
+        hour = local_hour(obs.local_time)
+        return setpoints(a, hour, self.comfort, self.limits, obs.zone_temp_c, obs.outdoor_temp_c)
