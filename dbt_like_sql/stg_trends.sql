@@ -1,16 +1,19 @@
--- Staging: kept samples of every site in SI units, one value per (site, role, instant).
--- The same instant may arrive in two exports (overlapping downloads): the file ingested
--- last wins, since a re-export is usually the corrected one.
+-- materialized: view
+-- Staging: kept samples of every site in SI units, with the role's sample kind and limits.
+-- A view: raw_trends already holds one reading per (site, role, instant), or identical
+-- repeats of it (overlapping exports that agree); conflicting readings were settled at ingest
+-- (pipeline/trends/conflicts.py), so there is nothing left to choose here.
+-- `series` numbers each (site, role) for the integer sort key of trends_resampled.
 select
     s.site,
     s.role,
+    p.series,
     p.kind,
     p.max_hold_s,
     p.max_fill_s,
     s.ts_utc,
     s.value
 from {{ ref('raw_trends') }} as s
-join {{ ref('site_points') }} as p using (site, role)
-qualify row_number() over (
-    partition by s.site, s.role, s.ts_utc order by s.ingest_seq desc, s.line desc
-) = 1
+join (
+    select *, row_number() over (order by site, role) as series from {{ ref('site_points') }}
+) as p using (site, role)

@@ -16,13 +16,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipeline.constants import SQL_VARS
+from pipeline.constants import SQL_VARS, STEP_SECONDS
 from pipeline.paths import PROJECT_ROOT
 
 SQL_DIR = PROJECT_ROOT / "dbt_like_sql"
 _REF = re.compile(r"\{\{\s*ref\(\s*['\"]([A-Za-z_][A-Za-z0-9_]*)['\"]\s*\)\s*\}\}")
 _VAR = re.compile(r"\{\{\s*var\(\s*['\"]([A-Za-z_][A-Za-z0-9_]*)['\"]\s*\)\s*\}\}")
 _TEMPLATE = re.compile(r"\{\{.*?\}\}|\{%.*?%\}", re.S)
+# `-- materialized: view` on a model's first line makes it a view (dbt's materialization)
+_MATERIALIZED = re.compile(r"\A\s*--\s*materialized:\s*(table|view)\b")
+# derived from the constants, so the SQL can do integer-millisecond arithmetic on the step
+VARS: dict[str, float | int] = {**SQL_VARS, "step_ms": STEP_SECONDS * 1000}
 
 
 class SqlModelError(ValueError):
@@ -40,6 +44,11 @@ class SqlModel:
         return tuple(dict.fromkeys(_REF.findall(self.sql)))
 
     @property
+    def materialized(self) -> str:
+        m = _MATERIALIZED.match(self.sql)
+        return m.group(1) if m else "table"
+
+    @property
     def code_version(self) -> str:
         return hashlib.sha256(self.rendered().encode()).hexdigest()[:16]  # constants count too
 
@@ -55,11 +64,11 @@ class SqlModel:
 
     def _var(self, m: re.Match[str]) -> str:
         try:
-            return repr(SQL_VARS[m.group(1)])
+            return repr(VARS[m.group(1)])
         except KeyError:
             line = self.sql[: m.start()].count("\n") + 1
             raise SqlModelError(
-                f"{self.path}:{line}: unknown var {m.group(1)!r} (known: {sorted(SQL_VARS)})"
+                f"{self.path}:{line}: unknown var {m.group(1)!r} (known: {sorted(VARS)})"
             ) from None
 
 
@@ -83,8 +92,16 @@ def execution_order(models: dict[str, SqlModel]) -> list[str]:
 
 
 def run_model(con: Any, model: SqlModel) -> int:
-    """Materialise one model as a table; return its row count."""
-    con.execute(f"create or replace table {model.name} as\n{model.rendered()}")
+    """Materialise one model as a table or view; return its row count."""
+    kind = model.materialized
+    existing = con.execute(
+        "select table_type from information_schema.tables where table_name = ? "
+        "and table_schema = current_schema()",
+        [model.name],
+    ).fetchone()
+    if existing and (existing[0] == "VIEW") != (kind == "view"):  # the model changed kind
+        con.execute(f"drop {'view' if existing[0] == 'VIEW' else 'table'} {model.name}")
+    con.execute(f"create or replace {kind} {model.name} as\n{model.rendered()}")
     return int(con.execute(f"select count(*) from {model.name}").fetchone()[0])
 
 

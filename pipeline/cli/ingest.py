@@ -1,4 +1,5 @@
-"""`thermopilot ingest --site SITE.toml FILE... [--json PATH]`: raw exports -> clean 15-minute table."""
+"""`thermopilot ingest --site SITE.toml FILE... [--json PATH] [--reprocess] [--wait S]`:
+raw exports -> clean 15-minute table."""
 
 from __future__ import annotations
 
@@ -6,6 +7,12 @@ import argparse
 import json
 from pathlib import Path
 from typing import Any
+
+
+def _seconds(text: str) -> float:
+    from pipeline.cli import positive_float
+
+    return 0.0 if text.strip() in ("0", "0.0") else positive_float(text)
 
 
 def add_parser(sub: Any) -> None:
@@ -21,6 +28,18 @@ def add_parser(sub: Any) -> None:
         "--warehouse", type=Path, help="DuckDB file (default: the project's state folder)"
     )
     p.add_argument("--out", type=Path, help="clean parquet path (default: state/clean/SITE/)")
+    p.add_argument(
+        "--reprocess",
+        action="store_true",
+        help="derive every archived file of the site again (a changed site file does this "
+        "by itself)",
+    )
+    p.add_argument(
+        "--wait",
+        type=_seconds,
+        metavar="SECONDS",
+        help="how long to wait for another process that holds the warehouse (default 120)",
+    )
     p.set_defaults(func=run)
 
 
@@ -30,8 +49,8 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.trends import ingest
 
     site = load_site(args.site)
-    with ingest.connect(args.warehouse) as con:
-        summary = ingest.ingest_files(con, site, args.files)
+    with ingest.connect(args.warehouse, wait_s=args.wait) as con:
+        summary = ingest.ingest_files(con, site, args.files, reprocess=args.reprocess)
         try:
             clean = ingest.build_clean(con, site)
         except ValueError as e:  # no clean row: name the files that were given
@@ -46,20 +65,40 @@ def run(args: argparse.Namespace) -> int:
             str(k): int(v) for k, v in clean["gap_flag"].value_counts().sort_index().items()
         },
         "coverage": ingest.coverage_by_point(clean),
+        "roles_without_data": ingest.roles_without_data(clean, site),
     }
-    for f in summary.files:
-        state = (
-            "already ingested (same content), skipped"
-            if f.skipped
-            else (f"{f.rows_in} rows in, {f.rows_kept} kept, {f.rows_quarantined} quarantined")
-        )
-        print(f"{f.path}: {state}")
-        for reason, n in f.quarantine_reasons.items():
-            print(f"    quarantined {n:>6}  {reason}")
-    print(
-        f"clean_15min: {len(clean)} rows, {out['clean_span_utc'][0]} .. {out['clean_span_utc'][1]} -> {parquet}"
-    )
+    _print_summary(summary, out, parquet)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, default=str))
     return 0
+
+
+def _print_summary(summary: Any, out: dict[str, Any], parquet: Path) -> None:
+    if summary.site_file_changed:
+        n = sum(f.rederived for f in summary.files)
+        print(f"site file changed ({summary.site_file_changed}): re-derived {n} archived file(s)")
+    for f in summary.files:
+        if f.skipped:
+            state = "already ingested (same content), skipped"
+        else:
+            again = " (re-derived from the archive)" if f.rederived else ""
+            state = (
+                f"{f.rows_in} rows in, {f.rows_kept} kept, {f.rows_quarantined} quarantined{again}"
+            )
+        print(f"{f.path}: {state}")
+        for reason, n in f.quarantine_reasons.items():
+            print(f"    quarantined {n:>6}  {reason}")
+        if f.missing_points:
+            print(f"    no data for {', '.join(f.missing_points)} in this file")
+    conflicts = summary.conflicts
+    for b in conflicts.get("between", []):
+        kept = f"kept {b['kept']}" if b["kept"] else "quarantined both"
+        print(
+            f"conflict: {b['readings']} reading(s) differ between {b['files'][0]} and "
+            f"{b['files'][1]}: {kept} (on_conflict = {conflicts['on_conflict']!r})"
+        )
+    for role in out["roles_without_data"]:
+        print(f"{role}: no reading in any file: every step is a gap (gap_flag 2)")
+    span = out["clean_span_utc"]
+    print(f"clean_15min: {out['clean_rows']} rows, {span[0]} .. {span[1]} -> {parquet}")

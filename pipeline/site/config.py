@@ -54,6 +54,18 @@ class TrendsFormat(_Strict):
     point_column: str = "point"  # long shape only
     value_column: str = "value"  # long shape only
     delimiter: str | None = None  # sniffed when absent
+    # the same instant and point read with different values (within a file or across files):
+    # "quarantine" keeps neither (both sources named), "newest_file" keeps the reading of the
+    # most recently modified file and quarantines the others as `superseded`
+    on_conflict: Literal["quarantine", "newest_file"] = "quarantine"
+    # readings before this instant (UTC) are clock errors: quarantined as timestamp_implausible
+    min_timestamp: dt.date | dt.datetime = dt.date(2000, 1, 1)
+
+    @property
+    def min_timestamp_utc(self) -> dt.datetime:
+        t = self.min_timestamp
+        t = t if isinstance(t, dt.datetime) else dt.datetime(t.year, t.month, t.day)
+        return t.replace(tzinfo=dt.UTC) if t.tzinfo is None else t.astimezone(dt.UTC)
 
 
 class PointSpec(_Strict):
@@ -178,6 +190,7 @@ class SiteConfig(_Strict):
                 raise ValueError(
                     f"points.{role}.unit: {spec.unit!r} is a {got} unit, but {role} is a {want}"
                 )
+        self._one_role_per_column()
         missing = [r for r in REQUIRED_ROLES if r not in self.points]
         if missing:
             raise ValueError(f"points: missing role(s) {', '.join(missing)}")
@@ -189,6 +202,26 @@ class SiteConfig(_Strict):
         if starts != sorted(starts):
             raise ValueError("regimes: must be listed in order of start")
         return self
+
+    def _one_role_per_column(self) -> None:
+        """A column read as two roles would silently lose one of them: refuse it."""
+        seen: dict[str, str] = {}
+        for role, spec in self.points.items():
+            if spec.column in seen:
+                raise ValueError(
+                    f"points.{seen[spec.column]}.column and points.{role}.column are both "
+                    f"{spec.column!r} (a column plays one role)"
+                )
+            seen[spec.column] = role
+
+    def derivation_spec(self) -> dict[str, Any]:
+        """What the stored samples are derived with: the reading of a file depends on these keys
+        (time zone, [trends], [points]) and on nothing else of the site file."""
+        return {
+            "site.timezone": self.site.timezone,
+            "trends": self.trends.model_dump(mode="json"),
+            "points": {r: p.model_dump(mode="json") for r, p in sorted(self.points.items())},
+        }
 
     @property
     def tz(self) -> ZoneInfo:

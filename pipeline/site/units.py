@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 # unit name -> physical quantity
@@ -21,19 +19,21 @@ UNIT_QUANTITY: dict[str, str] = {
     "count": "count",
 }
 
-# unit -> function to the SI unit of its quantity (degC, m3/s, W, W/m2, count)
-_TO_SI: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "degC": lambda v: v,
-    "degF": lambda v: (v - 32.0) * 5.0 / 9.0,
-    "K": lambda v: v - 273.15,
-    "m3/s": lambda v: v,
-    "cfm": lambda v: v * 0.00047194745,
-    "L/s": lambda v: v / 1000.0,
-    "W": lambda v: v,
-    "kW": lambda v: v * 1000.0,
-    "Btu/h": lambda v: v * 0.29307107,
-    "W/m2": lambda v: v,
-    "count": lambda v: v,
+# unit -> (add, mul): SI value = (value + add) * mul, to the SI unit of its quantity (degC,
+# m3/s, W, W/m2, count). Every unit here is affine, so the same pair converts in numpy and in
+# the SQL that reads the raw exports (`si_sql`).
+SI_AFFINE: dict[str, tuple[float, float]] = {
+    "degC": (0.0, 1.0),
+    "degF": (-32.0, 5.0 / 9.0),
+    "K": (-273.15, 1.0),
+    "m3/s": (0.0, 1.0),
+    "cfm": (0.0, 0.00047194745),
+    "L/s": (0.0, 1.0 / 1000.0),
+    "W": (0.0, 1.0),
+    "kW": (0.0, 1000.0),
+    "Btu/h": (0.0, 0.29307107),
+    "W/m2": (0.0, 1.0),
+    "count": (0.0, 1.0),
 }
 
 # role -> (quantity, column in the clean table, default plausible range in SI, sample kind)
@@ -54,9 +54,16 @@ ROLE_QUANTITY = {role: q for role, (q, *_rest) in ROLES.items()}
 def to_si(values: np.ndarray, unit: str) -> np.ndarray:
     """Convert an array from `unit` to the SI unit of its quantity."""
     try:
-        return _TO_SI[unit](np.asarray(values, dtype=float))
+        add, mul = SI_AFFINE[unit]
     except KeyError as e:
         raise ValueError(f"unknown unit {unit!r}") from e
+    return (np.asarray(values, dtype=float) + add) * mul
+
+
+def si_sql(expr: str, unit: str) -> str:
+    """SQL for `expr` (a DOUBLE in `unit`) converted to SI, with the same constants as to_si."""
+    add, mul = SI_AFFINE[unit]
+    return f"(({expr}) + {add!r}) * {mul!r}"
 
 
 def clean_column(role: str) -> str:

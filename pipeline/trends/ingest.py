@@ -1,16 +1,20 @@
 """Ingest raw exports into the DuckDB warehouse and build the clean 15-minute table.
 
-Tables (all carry `site`):
-  raw_files    one row per distinct file content ever ingested (sha256, source, archive copy)
-  raw_trends   kept samples in SI units, with the file and line they came from
-  quarantine   records that failed validation, with the reason
-  site_points  the site file's point map (rewritten from the site file at each ingest)
-then the SQL models of dbt_like_sql/ (stg_trends -> trends_resampled -> trends_15min), and
-clean_15min: trends_15min plus local time of day and regime, in DuckDB and as parquet.
+A file's identity is its content (sha256); what was derived from it depends on the site file
+too. Every file is archived unchanged, and raw_files records the site-file keys its samples
+were derived with (`SiteConfig.derivation_spec`). When those keys change (a unit, a column, the
+time zone, a range), or with `reprocess=True`, every archived file of the site is derived again
+from the archive, so a corrected site file corrects raw_trends, quarantine and everything after.
+
+Tables: see pipeline/trends/warehouse.py. Then the SQL models of dbt_like_sql/ (stg_trends ->
+trends_resampled -> trends_15min), and clean_15min: trends_15min plus local time of day and
+regime, in DuckDB and as parquet.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import shutil
 from collections import Counter
 from collections.abc import Iterable
@@ -18,32 +22,19 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import duckdb
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from pipeline import paths, sqlmodels
 from pipeline.site.config import SiteConfig
-from pipeline.site.units import ROLES, default_kind
-from pipeline.trends import regimes
-from pipeline.trends.clean_table import file_sha256
-from pipeline.trends.read import ParsedFile, read_trend_file
+from pipeline.site.units import ROLES, clean_column, default_kind
+from pipeline.trends import conflicts, regimes, source, stage
+from pipeline.trends.errors import TrendFileError
+from pipeline.trends.warehouse import WarehouseBusy, connect, ensure_schema
 
-SCHEMA = """
-create table if not exists raw_files (
-    site varchar, sha256 varchar, source_path varchar, archived_path varchar,
-    ingest_seq bigint, ingested_at timestamptz, rows_in bigint, rows_kept bigint,
-    rows_quarantined bigint, primary key (site, sha256));
-create table if not exists raw_trends (
-    site varchar, sha256 varchar, ingest_seq bigint, line bigint, point varchar,
-    role varchar, ts_utc timestamptz, value double);
-create table if not exists quarantine (
-    site varchar, sha256 varchar, source_path varchar, line bigint, point varchar,
-    raw_timestamp varchar, raw_value varchar, reason varchar);
-create table if not exists site_points (
-    site varchar, role varchar, point varchar, unit varchar, kind varchar,
-    max_hold_s bigint, max_fill_s bigint);
-"""
+__all__ = ["WarehouseBusy", "connect", "ensure_schema", "ingest_files", "build_clean"]
 
 CLEAN_COLUMNS = [
     "ts_utc",
@@ -61,23 +52,29 @@ CLEAN_COLUMNS = [
     "regime",
     "gap_flag",
 ]
+# the clean parquet says whose it is, so a model is never fitted on another site's table
+PARQUET_SITE_KEY = b"thermopilot.site"
 
 
 @dataclass
 class FileResult:
     path: str
     sha256: str
-    skipped: bool  # content already ingested
+    skipped: bool  # content already ingested with this site file
     rows_in: int = 0
     rows_kept: int = 0
     rows_quarantined: int = 0
     quarantine_reasons: dict[str, int] = field(default_factory=dict)
+    rederived: bool = False  # derived again from the archive (site file changed, or reprocess)
+    missing_points: list[str] = field(default_factory=list)  # mapped, but not in this file
 
 
 @dataclass
 class IngestSummary:
     site: str
     files: list[FileResult]
+    site_file_changed: str | None = None  # what changed since the files were derived
+    conflicts: dict[str, Any] = field(default_factory=dict)
 
     @property
     def rows_in(self) -> int:
@@ -106,17 +103,19 @@ class IngestSummary:
             "rows_quarantined": self.rows_quarantined,
             "quarantine_reasons": self.quarantine_reasons,
             "files": [asdict(f) for f in self.files],
+            "site_file_changed": self.site_file_changed,
+            "conflicts": self.conflicts,
         }
 
 
-def connect(database: str | Path | None = None) -> duckdb.DuckDBPyConnection:
-    con = duckdb.connect(str(database or paths.warehouse_path()))
-    ensure_schema(con)
-    return con
+@dataclass(frozen=True)
+class _Planned:
+    """One file to derive in this run: where to read it, and under which ingest_seq."""
 
-
-def ensure_schema(con: Any) -> None:
-    con.execute(SCHEMA)
+    src: source.Source
+    source_path: str  # as recorded in raw_files (the user's path)
+    seq: int
+    new: bool
 
 
 def write_site_points(con: Any, site: SiteConfig) -> None:
@@ -141,88 +140,206 @@ def write_site_points(con: Any, site: SiteConfig) -> None:
     con.executemany("insert into site_points values (?, ?, ?, ?, ?, ?, ?)", rows)
 
 
-def ingest_files(con: Any, site: SiteConfig, files: Iterable[str | Path]) -> IngestSummary:
-    """Validate and load each file once (by content hash); archive it unchanged.
+def site_fingerprint(site: SiteConfig) -> tuple[str, str]:
+    spec = json.dumps(site.derivation_spec(), sort_keys=True)
+    return hashlib.sha256(spec.encode()).hexdigest()[:16], spec
 
-    Every file is parsed before anything is written, so an unreadable file (TrendFileError)
-    leaves the warehouse as it was.
+
+def ingest_files(
+    con: Any,
+    site: SiteConfig,
+    files: Iterable[str | Path],
+    reprocess: bool = False,
+    now: pd.Timestamp | None = None,
+) -> IngestSummary:
+    """Validate and load each file once (by content); archive it unchanged; derive every
+    archived file again when the site file's derivation keys changed (or `reprocess`).
+
+    All of it is one transaction: a file that cannot be read (TrendFileError) leaves the
+    warehouse as it was.
     """
     ensure_schema(con)
     name = site.site.name
-    parsed: list[tuple[Path, str, ParsedFile | None]] = []
-    seen: set[str] = set()
-    for f in files:
-        path = Path(f)
-        digest = file_sha256(path) if path.exists() else ""
-        known = (
-            digest in seen
-            or con.execute(
-                "select 1 from raw_files where site = ? and sha256 = ?", [name, digest]
-            ).fetchone()
-        )
-        seen.add(digest)
-        parsed.append((path, digest, None if known else read_trend_file(path, site)))
+    fingerprint, spec = site_fingerprint(site)
+    given = [source.inspect(Path(f), site.trends.delimiter) for f in files]
+    known = _known_files(con, name)
+    change = _site_change(known, spec, reprocess)
+    con.execute("begin")
+    try:
+        write_site_points(con, site)
+        if change:
+            con.execute("delete from raw_trends where site = ?", [name])
+            con.execute("delete from quarantine where site = ?", [name])
+        plan, skipped = _plan(con, site, given, known, rederive=change is not None)
+        staged = {p.seq: _derive(con, site, p, fingerprint, spec, now) for p in plan}
+        settled = conflicts.settle(con, site, [p.seq for p in plan])
+        _recount(con, name)
+        results = _results(con, name, plan, staged, skipped)
+        con.execute("commit")
+    except BaseException:
+        con.execute("rollback")
+        raise
+    return IngestSummary(name, results, change, settled.as_dict())
 
-    write_site_points(con, site)
-    results: list[FileResult] = []
-    for path, digest, pf in parsed:
-        if pf is None:
-            results.append(FileResult(str(path), digest, skipped=True))
+
+def _known_files(con: Any, name: str) -> dict[str, dict[str, Any]]:
+    rows = con.execute(
+        "select sha256, source_path, archived_path, ingest_seq, site_fingerprint, site_spec "
+        "from raw_files where site = ? order by ingest_seq",
+        [name],
+    ).fetchall()
+    keys = ("sha256", "source_path", "archived_path", "ingest_seq", "fingerprint", "spec")
+    return {r[0]: dict(zip(keys, r, strict=True)) for r in rows}
+
+
+def _site_change(known: dict[str, dict[str, Any]], spec: str, reprocess: bool) -> str | None:
+    """Why the archived files must be derived again (None: they need not)."""
+    stale = [k for k in known.values() if k["spec"] != spec]
+    if reprocess and known:
+        return "reprocess requested"
+    if not stale:
+        return None
+    if stale[0]["spec"] is None:
+        return "derived by an earlier version of ThermoPilot"
+    return describe_change(json.loads(stale[0]["spec"]), json.loads(spec))
+
+
+def describe_change(old: dict[str, Any], new: dict[str, Any], at: str = "") -> str:
+    """'points.zone_temp.unit: 'degC' -> 'degF'', for every key that differs."""
+    out = []
+    for key in sorted(set(old) | set(new)):
+        a, b, path = old.get(key), new.get(key), f"{at}{key}"
+        if isinstance(a, dict) and isinstance(b, dict):
+            inner = describe_change(a, b, f"{path}.")
+            out += [inner] if inner else []
+        elif a != b:
+            out.append(f"{path}: {a!r} -> {b!r}")
+    return "; ".join(out)
+
+
+def _plan(
+    con: Any,
+    site: SiteConfig,
+    given: list[source.Source],
+    known: dict[str, dict[str, Any]],
+    rederive: bool,
+) -> tuple[list[_Planned], list[FileResult]]:
+    """Archived files to derive again (when `rederive`), then each new content once."""
+    by_sha = {s.sha256: s for s in given}
+    plan: list[_Planned] = []
+    if rederive:
+        for k in known.values():
+            src = by_sha.get(k["sha256"]) or _archived(k, site)
+            plan.append(_Planned(src, k["source_path"], int(k["ingest_seq"]), new=False))
+    skipped: list[FileResult] = []
+    seen = set(known)
+    seq = int(con.execute("select coalesce(max(ingest_seq), 0) from raw_files").fetchone()[0])
+    for s in given:
+        if s.sha256 in seen:
+            if not rederive:
+                skipped.append(FileResult(str(s.path), s.sha256, skipped=True))
             continue
-        seq = int(
-            con.execute("select coalesce(max(ingest_seq), 0) + 1 from raw_files").fetchone()[0]
+        seen.add(s.sha256)
+        seq += 1
+        plan.append(_Planned(s, str(s.path.resolve()), seq, new=True))
+    return plan, skipped
+
+
+def _archived(k: dict[str, Any], site: SiteConfig) -> source.Source:
+    path = Path(k["archived_path"])
+    if not path.is_file():
+        raise TrendFileError(
+            path,
+            None,
+            f"the archived copy of {k['source_path']} is missing, so it cannot be derived again "
+            "(restore it, or give the original file on the command line)",
         )
-        archived = paths.raw_archive_dir(name) / f"{digest[:16]}__{path.name}"
+    return source.inspect(path, site.trends.delimiter)
+
+
+def _derive(
+    con: Any, site: SiteConfig, p: _Planned, fingerprint: str, spec: str, now: pd.Timestamp | None
+) -> stage.Staged:
+    """Stage one file, write its samples and quarantined records, archive it, record it."""
+    name = site.site.name
+    staged = stage.stage(con, p.src, site, now)
+    con.execute(f"insert into raw_trends {stage.samples_sql(staged, name, p.seq)}")
+    con.execute(f"insert into quarantine {stage.quarantine_sql(staged, name, p.source_path)}")
+    stage.drop(con)
+    if p.new:
+        archived = paths.raw_archive_dir(name) / f"{p.src.sha256[:16]}__{p.src.path.name}"
         if not archived.exists():
-            shutil.copy2(path, archived)
-        samples = pf.samples.assign(site=name, sha256=digest, ingest_seq=seq)[
-            ["site", "sha256", "ingest_seq", "line", "point", "role", "ts_utc", "value"]
-        ]
-        quarantine = pf.quarantine.assign(site=name, sha256=digest, source_path=str(path))[
+            shutil.copy2(p.src.path, archived)
+        con.execute(
+            "insert into raw_files (site, sha256, source_path, archived_path, ingest_seq, "
+            "ingested_at, rows_in, file_mtime, shape) values (?, ?, ?, ?, ?, now(), ?, ?, ?)",
             [
-                "site",
-                "sha256",
-                "source_path",
-                "line",
-                "point",
-                "raw_timestamp",
-                "raw_value",
-                "reason",
-            ]
-        ].astype({"raw_timestamp": str, "raw_value": str})
-        con.execute("begin")
-        try:
-            con.register("new_samples", samples)
-            con.register("new_quarantine", quarantine)
-            con.execute("insert into raw_trends select * from new_samples")
-            con.execute("insert into quarantine select * from new_quarantine")
-            con.execute(
-                "insert into raw_files values (?, ?, ?, ?, ?, now(), ?, ?, ?)",
-                [
-                    name,
-                    digest,
-                    str(path.resolve()),
-                    str(archived),
-                    seq,
-                    pf.rows_in,
-                    pf.rows_kept,
-                    pf.rows_quarantined,
-                ],
-            )
-            con.execute("commit")
-        except Exception:
-            con.execute("rollback")
-            raise
-        finally:
-            con.unregister("new_samples")
-            con.unregister("new_quarantine")
-        reasons = dict(Counter(pf.quarantine["reason"]).most_common())
-        results.append(
+                name,
+                p.src.sha256,
+                p.source_path,
+                str(archived),
+                p.seq,
+                staged.rows_in,
+                p.src.mtime,
+                staged.shape,
+            ],
+        )
+    con.execute(
+        "update raw_files set rows_in = ?, site_fingerprint = ?, site_spec = ?, shape = ? "
+        "where site = ? and sha256 = ?",
+        [staged.rows_in, fingerprint, spec, staged.shape, name, p.src.sha256],
+    )
+    return staged
+
+
+def _recount(con: Any, name: str) -> None:
+    """Kept and quarantined per file from the tables themselves (conflicts move records)."""
+    con.execute(
+        """
+        update raw_files set rows_quarantined = coalesce(q.n, 0),
+                             rows_kept = raw_files.rows_in - coalesce(q.n, 0)
+        from (select f.sha256, count(q.sha256) as n from raw_files f
+              left join quarantine q on q.site = f.site and q.sha256 = f.sha256
+              where f.site = ? group by f.sha256) q
+        where raw_files.site = ? and raw_files.sha256 = q.sha256
+        """,
+        [name, name],
+    )
+
+
+def _results(
+    con: Any,
+    name: str,
+    plan: list[_Planned],
+    staged: dict[int, stage.Staged],
+    skipped: list[FileResult],
+) -> list[FileResult]:
+    reasons: dict[str, Counter[str]] = {}
+    for sha, reason, n in con.execute(
+        "select sha256, reason, count(*) from quarantine where site = ? group by all", [name]
+    ).fetchall():
+        reasons.setdefault(sha, Counter())[reason] = int(n)
+    out = []
+    for p in plan:
+        st, sha = staged[p.seq], p.src.sha256
+        quarantined = sum(reasons.get(sha, Counter()).values())
+        out.append(
             FileResult(
-                str(path), digest, False, pf.rows_in, pf.rows_kept, pf.rows_quarantined, reasons
+                p.source_path if not p.new else str(p.src.path),
+                sha,
+                skipped=False,
+                rows_in=st.rows_in,
+                rows_kept=st.rows_in - quarantined,
+                rows_quarantined=quarantined,
+                quarantine_reasons=dict(reasons.get(sha, Counter()).most_common()),
+                rederived=not p.new,
+                missing_points=st.points_missing,
             )
         )
-    return IngestSummary(name, results)
+    return out + skipped
+
+
+# ---- the clean table -------------------------------------------------------------------------
 
 
 def time_of_day_features(ts_utc: pd.Series, tz: str) -> tuple[np.ndarray, np.ndarray]:
@@ -230,6 +347,11 @@ def time_of_day_features(ts_utc: pd.Series, tz: str) -> tuple[np.ndarray, np.nda
     hours = local.dt.hour + local.dt.minute / 60.0
     angle = 2 * np.pi * hours.to_numpy() / 24.0
     return np.sin(angle), np.cos(angle)
+
+
+def roles_without_data(df: pd.DataFrame, site: SiteConfig) -> list[str]:
+    """Mapped roles of which no file had a single reading."""
+    return [r for r in site.points if clean_column(r) not in df or df[clean_column(r)].isna().all()]
 
 
 def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFrame:
@@ -240,20 +362,45 @@ def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFram
         "select * exclude (site) from trends_15min where site = ? order by ts_utc", [site.site.name]
     ).df()
     if df.empty:
-        raise ValueError(f"site {site.site.name!r}: no clean data (were any rows kept at ingest?)")
+        raise ValueError(f"site {site.site.name!r}: no clean data ({_why_no_data(con, site)})")
     df["ts_utc"] = pd.to_datetime(df["ts_utc"], utc=True)
     df["tod_sin"], df["tod_cos"] = time_of_day_features(df["ts_utc"], site.site.timezone)
     df["regime"] = regimes.regime_labels(
         df["ts_utc"], regimes.all_boundaries(site, regimes.recorded_regimes(con, site))
     )
-    df["gap_flag"] = df["gap_flag"].astype("int8")
+    # a step where a mapped point has no value is a gap, never "measured" (a point missing
+    # from every file leaves its column NULL: every step is then a long gap)
+    missing = np.zeros(len(df), bool)
+    for role in site.points:
+        col = clean_column(role)
+        missing |= df[col].isna().to_numpy() if col in df else True
+    df["gap_flag"] = np.where(missing, 2, df["gap_flag"]).astype("int8")
     return df[CLEAN_COLUMNS]
+
+
+def _why_no_data(con: Any, site: SiteConfig) -> str:
+    files = con.execute(
+        "select source_path, rows_in, rows_quarantined from raw_files where site = ? "
+        "order by ingest_seq",
+        [site.site.name],
+    ).fetchall()
+    if not files:
+        return "no file of this site has been ingested"
+    top = con.execute(
+        "select reason, count(*) from quarantine where site = ? group by reason order by 2 desc",
+        [site.site.name],
+    ).fetchall()
+    reasons = ", ".join(f"{r} {n}" for r, n in top[:3])
+    listed = ", ".join(f"{Path(p).name} ({q} of {n} rows quarantined)" for p, n, q in files[:5])
+    return f"nothing was kept from {listed}" + (f": {reasons}" if reasons else "")
 
 
 def write_clean(con: Any, site: SiteConfig, df: pd.DataFrame, parquet: Path | None = None) -> Path:
     parquet = parquet or paths.clean_parquet_path(site.site.name)
     parquet.parent.mkdir(parents=True, exist_ok=True)
-    df.to_parquet(parquet, index=False)
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    meta = {**(table.schema.metadata or {}), PARQUET_SITE_KEY: site.site.name.encode()}
+    pq.write_table(table.replace_schema_metadata(meta), parquet)
     con.register("new_clean", df)
     try:
         con.execute(
@@ -270,14 +417,31 @@ def write_clean(con: Any, site: SiteConfig, df: pd.DataFrame, parquet: Path | No
     return parquet
 
 
+def check_clean_site(path: Path, site: SiteConfig) -> None:
+    """A clean parquet is only used with the site file of the site it was built for."""
+    meta = pq.read_schema(path).metadata or {}
+    owner = meta.get(PARQUET_SITE_KEY, b"").decode() or None
+    if owner != site.site.name:
+        whose = f"site {owner!r}" if owner else "no recorded site (not written by ingest)"
+        raise TrendFileError(
+            path,
+            None,
+            f"a clean table of {whose}, but the site file {site.source_path or ''} is for "
+            f"{site.site.name!r}: ingest this site's raw exports instead",
+        )
+
+
 def load_clean(
     site: SiteConfig, files: Iterable[str | Path], database: str | Path | None = None
 ) -> pd.DataFrame:
-    """Clean table for `files`: read directly if they are clean parquet, else ingest them."""
+    """Clean table for `files`: read directly if they are this site's clean parquet, else
+    ingest them."""
     paths_ = [Path(f) for f in files]
     if paths_ and all(f.suffix == ".parquet" for f in paths_):
         frames = [pd.read_parquet(f) for f in paths_]
         if all({"ts_utc", "zone_temp_c", "gap_flag"} <= set(fr.columns) for fr in frames):
+            for f in paths_:
+                check_clean_site(f, site)
             return pd.concat(frames).sort_values("ts_utc").reset_index(drop=True)
     with connect(database) as con:
         ingest_files(con, site, paths_)

@@ -1,86 +1,147 @@
-"""Timestamps of BMS exports to UTC: offsets, or naive local time across daylight-saving jumps."""
+"""Timestamps of BMS exports to UTC, as SQL that DuckDB runs over every value of a file.
+
+Each value is decided on its own: one that carries an offset (ISO 8601 `+02:00`, `Z`) is that
+instant; a naive one is local time of the site. Naive local time is mapped through the zone's
+transitions (computed here from the IANA database for the years in the file): in autumn the
+repeated hour is read as daylight time the first time it appears (in file order, per point for
+long exports) and standard time the second; a local time inside the skipped spring hour does not
+exist and is reported (`nonexistent_local_time`), never guessed.
+"""
 
 from __future__ import annotations
 
-import re
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-_OFFSET = re.compile(r"(Z|[+-]\d{2}:?\d{2})$")
+OFFSET_PATTERN = r"(Z|[+-]\d{2}:?\d{2})$"
 
 
-def has_offset(sample: pd.Series) -> bool:
-    """True when the strings carry a UTC offset (ISO 8601 with +hh:mm or Z)."""
-    s = sample.dropna().astype(str).str.strip()
-    s = s[s != ""].head(50)
-    return bool(len(s)) and bool(s.map(lambda v: bool(_OFFSET.search(v))).all())
+def sql_str(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
 
 
-def parse_naive(text: pd.Series, time_format: str | None) -> pd.Series:
-    """Parse strings to naive datetimes; unparseable ones become NaT.
+def has_zone_directive(fmt: str | None) -> bool:
+    return bool(fmt) and ("%z" in fmt or "%Z" in fmt)  # type: ignore[operator]
 
-    Without a format we try ISO 8601 first, then let pandas infer one format from the data
-    (a BMS export uses one format throughout; mixing is a corrupt file, not a feature).
-    """
-    text = text.astype(str).str.strip()
+
+def guess_format(samples: Iterable[str]) -> str | None:
+    """A strptime format for values that are not ISO 8601, guessed from the first such value
+    (an export uses one format throughout); None when every sample is ISO or nothing fits."""
+    values = [s.strip() for s in samples if s and s.strip()]
+    iso = pd.to_datetime(pd.Series(values, dtype=object), format="ISO8601", errors="coerce")
+    for value in (v for v, ok in zip(values, iso.notna(), strict=True) if not ok):
+        try:
+            fmt = pd.tseries.api.guess_datetime_format(value)
+        except Exception:  # noqa: BLE001 - any failure means "no format found"
+            fmt = None
+        return fmt
+    return None
+
+
+def parse_sql(text: str, time_format: str | None, guessed: str | None) -> tuple[str, str]:
+    """SQL for (naive local timestamp, UTC instant) of the trimmed text expression `text`;
+    exactly one is non-NULL where the value parses."""
+    if has_zone_directive(time_format):
+        return "null::timestamp", f"try_strptime({text}, {sql_str(time_format or '')})"
+    has_offset = f"regexp_matches({text}, {sql_str(OFFSET_PATTERN)})"
     if time_format:
-        return pd.to_datetime(text, format=time_format, errors="coerce")
-    iso = pd.to_datetime(text, format="ISO8601", errors="coerce")
-    if iso.notna().mean() >= 0.5:
-        return iso
-    first = text[text != ""].head(1)
-    if first.empty:
-        return iso
-    try:
-        fmt = pd.tseries.api.guess_datetime_format(first.iloc[0])
-    except Exception:  # noqa: BLE001 - any failure means "no format found"
-        fmt = None
-    if fmt:
-        return pd.to_datetime(text, format=fmt, errors="coerce")
-    return pd.to_datetime(text, format="mixed", errors="coerce")
-
-
-def localize_naive(naive: pd.Series, tz: str, groups: pd.Series) -> tuple[pd.Series, pd.Series]:
-    """Naive local times -> UTC. Returns (utc, reason) with reason set where it failed.
-
-    Autumn: the repeated hour appears twice; within each group (a point, or the whole file
-    for wide exports) the first occurrence in file order is daylight time, the second
-    standard time. Spring: local times inside the skipped hour do not exist and are
-    reported (`nonexistent_local_time`) rather than guessed.
-    """
-    reason = pd.Series(pd.NA, index=naive.index, dtype="object")
-    ok = naive.notna()
-    probe = naive[ok].dt.tz_localize(tz, ambiguous="NaT", nonexistent="NaT")
-    nonexistent = pd.Series(False, index=naive.index)
-    ambiguous = pd.Series(False, index=naive.index)
-    if probe.isna().any():
-        bad = probe[probe.isna()].index
-        # An ambiguous time localizes when told which side; a nonexistent one never does.
-        as_dst = naive[bad].dt.tz_localize(tz, ambiguous=np.ones(len(bad), bool), nonexistent="NaT")
-        nonexistent[bad] = as_dst.isna().to_numpy()
-        ambiguous[bad] = as_dst.notna().to_numpy()
-    occurrence = pd.DataFrame({"g": groups, "t": naive}).groupby(["g", "t"], sort=False).cumcount()
-    is_dst = np.where(ambiguous, occurrence == 0, False)
-    utc = pd.Series(pd.NaT, index=naive.index, dtype="datetime64[ns, UTC]")
-    good = ok & ~nonexistent
-    loc = naive[good].dt.tz_localize(tz, ambiguous=is_dst[good.to_numpy()], nonexistent="NaT")
-    utc[good] = loc.dt.tz_convert("UTC")
-    reason[nonexistent] = "nonexistent_local_time"
-    return utc, reason
-
-
-def parse_timestamps(
-    text: pd.Series, tz: str, time_format: str | None, groups: pd.Series
-) -> tuple[pd.Series, pd.Series]:
-    """Strings -> UTC timestamps and a per-row failure reason (NA where parsed)."""
-    if has_offset(text):
-        utc = pd.to_datetime(
-            text.astype(str).str.strip(), utc=True, format="ISO8601", errors="coerce"
-        )
-        reason = pd.Series(pd.NA, index=text.index, dtype="object")
+        naive = f"try_strptime({text}, {sql_str(time_format)})"
+    elif guessed:
+        naive = f"coalesce(try_cast({text} as timestamp), try_strptime({text}, {sql_str(guessed)}))"
     else:
-        naive = parse_naive(text, time_format)
-        utc, reason = localize_naive(naive, tz, groups)
-    reason = reason.mask(utc.isna() & reason.isna(), "unparseable_timestamp")
-    return utc.astype("datetime64[ns, UTC]"), reason
+        naive = f"try_cast({text} as timestamp)"
+    return (
+        f"case when not {has_offset} then {naive} end",
+        f"case when {has_offset} then try_cast({text} as timestamptz) end",
+    )
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A change of the zone's UTC offset at instant `at` (naive UTC), from `before` to `after`
+    seconds east of UTC. Local times in [at + min, at + max) are skipped (after > before) or
+    repeated (after < before)."""
+
+    at: pd.Timestamp
+    before: int
+    after: int
+
+    @property
+    def local_lo(self) -> pd.Timestamp:
+        return self.at + pd.Timedelta(seconds=min(self.before, self.after))
+
+    @property
+    def local_hi(self) -> pd.Timestamp:
+        return self.at + pd.Timedelta(seconds=max(self.before, self.after))
+
+    @property
+    def skips(self) -> bool:
+        return self.after > self.before
+
+
+def transitions(tz: str, years: Iterable[int]) -> tuple[int, list[Transition]]:
+    """The offset in force before the first transition, and the transitions of `years`
+    (scanned every 15 minutes, the resolution of every modern zone's changes)."""
+    found: list[Transition] = []
+    base: int | None = None
+    last: int | None = None
+    for year in sorted(y for y in set(years) if 1678 <= y <= 2261):  # pandas' Timestamp range
+        utc = pd.date_range(f"{year - 1}-12-31", f"{year + 1}-01-02", freq="15min", tz="UTC")
+        naive = utc.tz_localize(None)
+        off = np.asarray((utc.tz_convert(tz).tz_localize(None) - naive).total_seconds(), int)
+        if last is not None and off[0] != last:  # changed in a year with no data of ours
+            found.append(Transition(naive[0], last, int(off[0])))
+        base = int(off[0]) if base is None else base
+        found += [Transition(naive[i], int(off[i - 1]), int(off[i])) for i in _changes(off)]
+        last = int(off[-1])
+    if base is None:  # no plausible year at all: every value will be quarantined anyway
+        now = pd.Timestamp.now(tz=tz)
+        base = int(now.utcoffset().total_seconds())  # type: ignore[union-attr]
+    unique = {t.at: t for t in found}  # consecutive years' scans overlap by two days
+    return base, [unique[k] for k in sorted(unique)]
+
+
+def _changes(off: np.ndarray) -> np.ndarray:
+    return np.flatnonzero(np.diff(off)) + 1
+
+
+def _ts(t: pd.Timestamp) -> str:
+    return f"timestamp '{t.isoformat(sep=' ')}'"
+
+
+def _minus(naive: str, offset_s: int) -> str:
+    return f"timezone('UTC', {naive} - to_seconds({offset_s}))"
+
+
+def local_to_utc_sql(naive: str, occurrence: str, base: int, changes: list[Transition]) -> str:
+    """SQL: the UTC instant of local time `naive`; NULL inside a skipped hour. In a repeated
+    hour, `occurrence` (1 = first time this local time appears) picks the side."""
+    arms = []
+    offset = base
+    for t in changes:
+        arms.append(f"when {naive} < {_ts(t.local_lo)} then {_minus(naive, offset)}")
+        if t.skips:
+            arms.append(f"when {naive} < {_ts(t.local_hi)} then null")
+        else:
+            first, second = _minus(naive, t.before), _minus(naive, t.after)
+            arms.append(
+                f"when {naive} < {_ts(t.local_hi)} then "
+                f"case when {occurrence} = 1 then {first} else {second} end"
+            )
+        offset = t.after
+    return (
+        f"case {' '.join(arms)} else {_minus(naive, offset)} end" if arms else _minus(naive, base)
+    )
+
+
+def in_windows_sql(naive: str, changes: list[Transition], skipped: bool) -> str:
+    """SQL: `naive` lies in a skipped (or, with skipped=False, a repeated) local hour."""
+    parts = [
+        f"({naive} >= {_ts(t.local_lo)} and {naive} < {_ts(t.local_hi)})"
+        for t in changes
+        if t.skips == skipped
+    ]
+    return "(" + " or ".join(parts) + ")" if parts else "false"

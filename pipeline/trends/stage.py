@@ -1,0 +1,483 @@
+"""Stage one raw export in DuckDB: read, parse and validate every record in SQL.
+
+Two temp tables, one row per record (a line of the file, a row of a parquet):
+  _rec     what was read: the raw text of the timestamp and of each mapped cell, and their
+           parsed values (the timestamp as naive local time or as an instant with an offset)
+  _staged  what it means: line, UTC instant, SI values and the reason it is quarantined
+           (NULL: kept)
+`samples_sql` and `quarantine_sql` select from them what goes to raw_trends and quarantine.
+
+Reasons, first that applies: truncated_line; unparseable_timestamp / nonexistent_local_time;
+unmapped_point (long files); unparseable_value / non_finite_value / out_of_range (in a wide
+line: the first bad cell in column order); timestamp_in_future; timestamp_outside_file_span;
+timestamp_implausible; missing_value (nothing read); then duplicate / duplicate_conflict among
+the records left.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import duckdb
+import pandas as pd
+
+from pipeline.site.config import SiteConfig
+from pipeline.site.units import si_sql
+from pipeline.trends import timestamps as tsql
+from pipeline.trends.errors import TrendFileError
+from pipeline.trends.source import Source
+from pipeline.trends.timestamps import sql_str
+
+# a sample this far past "now" is a clock error, not a reading
+FUTURE_TOLERANCE = pd.Timedelta(hours=1)
+# a timestamp this far outside the bulk of the file's samples is a glitch (e.g. 1970-01-01)
+SPAN_TOLERANCE_DAYS = 2
+# the span check needs a bulk to compare with
+SPAN_MIN_RECORDS = 20
+
+
+def ident(name: str) -> str:
+    return '"' + name.replace('"', '""') + '"'
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A mapped point as staged: `x{i}` its raw text in _rec, `s{i}` its SI value in _staged."""
+
+    i: int
+    point: str
+    role: str
+    unit: str
+    lo: float
+    hi: float
+
+
+@dataclass(frozen=True)
+class Staged:
+    source: Source
+    shape: str
+    cells: tuple[Cell, ...]  # wide: the mapped columns present, in file order
+    rows_in: int
+    rows_kept: int
+    reasons: dict[str, int]
+    points_found: list[str]
+    points_missing: list[str]  # mapped points this file has no column (or no record) for
+
+    @property
+    def rows_quarantined(self) -> int:
+        return self.rows_in - self.rows_kept
+
+
+def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = None) -> Staged:
+    """Read and validate `src` into _rec and _staged (temp tables of `con`)."""
+    shape = site.trends.shape
+    cells = _cells(src, site)
+    _create_rec(con, src, site, cells)
+    _require_timestamps(con, src, site)
+    years = [
+        int(r[0]) for r in con.execute("select distinct year(naive) from _rec").fetchall() if r[0]
+    ]
+    base, changes = tsql.transitions(site.site.timezone, years)
+    now = now if now is not None else pd.Timestamp.now(tz="UTC")
+    con.execute(_staged_sql(src, site, cells, base, changes, now))
+    counts = dict(con.execute("select reason, count(*) from _staged group by reason").fetchall())
+    rows_in = int(sum(counts.values()))
+    kept = int(counts.pop(None, 0))
+    found, missing = _points(con, site, cells, src)
+    return Staged(
+        src,
+        shape,
+        tuple(cells),
+        rows_in,
+        kept,
+        dict(sorted(counts.items(), key=lambda kv: -kv[1])),
+        found,
+        missing,
+    )
+
+
+def drop(con: Any) -> None:
+    con.execute(
+        "drop table if exists _staged; drop table if exists _rec; drop table if exists _empty"
+    )
+
+
+# ---- what is read ---------------------------------------------------------------------------
+
+
+def _cells(src: Source, site: SiteConfig) -> list[Cell]:
+    """Wide: one cell per mapped column present in the file. Long: one cell per mapped point
+    (the record's point decides which applies)."""
+    specs = [(role, spec) for role, spec in site.points.items()]
+    if site.trends.shape == "wide":
+        columns = _columns(src, site)
+        at = {c: i for i, c in enumerate(columns)}
+        specs = sorted((rs for rs in specs if rs[1].column in at), key=lambda rs: at[rs[1].column])
+    return [
+        Cell(i, spec.column, role, spec.unit, *site.plausible_range(role))
+        for i, (role, spec) in enumerate(specs)
+    ]
+
+
+def _columns(src: Source, site: SiteConfig) -> list[str]:
+    if src.kind == "csv":
+        return src.header
+    return [r[0] for r in _describe(src)]
+
+
+def _describe(src: Source) -> list[tuple[str, str]]:
+    """(name, type) of a parquet file's columns."""
+    return list(_parquet_schema(str(src.path), src.sha256))
+
+
+@functools.lru_cache(maxsize=8)
+def _parquet_schema(path: str, sha256: str) -> tuple[tuple[str, str], ...]:
+    """Cached by content: the reader asks for the schema several times per file."""
+    try:
+        with duckdb.connect() as con:
+            rows = con.execute(f"describe select * from read_parquet({sql_str(path)})").fetchall()
+    except duckdb.Error as e:
+        raise TrendFileError(path, None, f"not a readable parquet file ({_first(e)})") from e
+    return tuple((str(r[0]), str(r[1])) for r in rows)
+
+
+def _first(e: BaseException) -> str:
+    return (str(e).splitlines() or [type(e).__name__])[0]
+
+
+def _reader(src: Source) -> str:
+    """The table function that reads the file; CSV columns are named c0, c1, ... by position."""
+    path = sql_str(str(src.path))
+    if src.kind == "parquet":
+        return f"read_parquet({path})"
+    cols = ", ".join(f"'c{i}': 'VARCHAR'" for i in range(len(src.header)))
+    return (
+        f"read_csv({path}, header = false, skip = 1, delim = {sql_str(src.delimiter)}, "
+        "quote = '\"', escape = '\"', null_padding = true, auto_detect = false, "
+        f"columns = {{{cols}}})"
+    )
+
+
+def _col(src: Source, name: str) -> str:
+    """SQL for a column of the file by its header name, as text."""
+    if src.kind == "csv":
+        return f"c{src.header.index(name)}"
+    return f"cast({ident(name)} as varchar)"
+
+
+def _require_columns(src: Source, site: SiteConfig, needed: list[str], what: str) -> None:
+    columns = _columns(src, site)
+    missing = [c for c in needed if c not in columns]
+    if missing:
+        found = ", ".join(repr(c) for c in columns[:8])
+        hint = " — only one column was found: is the delimiter right?" if len(columns) == 1 else ""
+        raise TrendFileError(
+            src.path,
+            1,
+            f"missing {what} column(s) {', '.join(map(repr, missing))}; found {found}{hint}",
+        )
+
+
+def _time_sql(src: Source, site: SiteConfig, guessed: str | None) -> tuple[str, str, str]:
+    """(raw text, naive local, UTC instant) of the time column; typed parquet columns as is."""
+    name = site.trends.time_column
+    raw = _col(src, name)
+    if src.kind == "parquet":
+        kind = dict(_describe(src))[name].upper()
+        if kind.startswith("TIMESTAMP WITH TIME ZONE"):
+            return raw, "null::timestamp", ident(name)
+        if kind.startswith(("TIMESTAMP", "DATE")):
+            return raw, f"cast({ident(name)} as timestamp)", "null::timestamptz"
+    naive, utc = tsql.parse_sql("trim(raw_ts)", site.trends.time_format, guessed)
+    return raw, naive, utc
+
+
+def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> None:
+    t = site.trends
+    if t.shape == "wide":
+        _require_columns(src, site, [t.time_column], "time")
+        if not cells:
+            want = ", ".join(repr(s.column) for s in site.points.values())
+            raise TrendFileError(
+                src.path,
+                1,
+                f"none of site {site.site.name!r}'s point columns ({want}) are in this file — "
+                "a file of another site, or the wrong site file?",
+            )
+        texts = [f"{_col(src, c.point)} as x{c.i}" for c in cells]
+    else:
+        _require_columns(src, site, [t.time_column, t.point_column, t.value_column], "long-format")
+        texts = [f"trim({_col(src, t.point_column)}) as point", f"{_col(src, t.value_column)} as x"]
+    raw, naive, utc = _time_sql(src, site, _guess(con, src, site))
+    every = [raw] + [_col(src, c) for c in _columns(src, site) if _col(src, c) != raw]
+    blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
+    sql = f"""
+        create or replace temp table _rec as
+        select rec, raw_ts, {naive} as naive, {utc} as utc_off, * exclude (rec, raw_ts, blank)
+        from (
+            select row_number() over () as rec, {raw} as raw_ts, {", ".join(texts)},
+                   {blank} as blank
+            from {_reader(src)}
+        )
+        where not blank
+    """
+    try:
+        con.execute(sql)
+    except duckdb.Error as e:
+        raise _read_error(src, e) from e
+    if src.empty_lines:
+        _create_empty_lines(con, src.empty_lines)
+
+
+def _guess(con: Any, src: Source, site: SiteConfig) -> str | None:
+    """Without a declared time format: the format of the first non-ISO values, if any."""
+    if site.trends.time_format:
+        return None
+    try:
+        rows = con.execute(
+            f"select {_col(src, site.trends.time_column)} from {_reader(src)} limit 200"
+        ).fetchall()
+    except duckdb.Error as e:
+        raise _read_error(src, e) from e
+    return tsql.guess_format(str(r[0]) for r in rows if r[0] is not None)
+
+
+def _read_error(src: Source, e: duckdb.Error) -> TrendFileError:
+    text = str(e)
+    m = re.search(r"Line: (\d+)", text)
+    line = int(m.group(1)) if m else None
+    if "unicode" in text.lower() or "utf-8" in text.lower():
+        return TrendFileError(src.path, line, "not UTF-8 text (expected a CSV export)")
+    detail = next((ln.strip() for ln in text.splitlines()[1:] if "Expected" in ln), _first(e))
+    return TrendFileError(src.path, line, f"malformed CSV: {detail}")
+
+
+def _create_empty_lines(con: Any, empty: list[int]) -> None:
+    """DuckDB skips empty lines: for each, how many records precede it, so that a record's
+    line is rec + 1 (header) + the empty lines before it."""
+    rows = [(line - 2 - j, j + 1) for j, line in enumerate(empty)]
+    con.execute("create or replace temp table _empty (records_before bigint, n bigint)")
+    con.executemany("insert into _empty values (?, ?)", rows)
+
+
+def _require_timestamps(con: Any, src: Source, site: SiteConfig) -> None:
+    """A file none of whose timestamps reads is unreadable, not a file of quarantined lines."""
+    parsed, total, first = con.execute(
+        "select count(*) filter (where naive is not null or utc_off is not null), count(*), "
+        "first(raw_ts order by rec) from _rec"
+    ).fetchone()
+    if total and not parsed:
+        fmt = site.trends.time_format
+        want = f"format {fmt!r}" if fmt else "ISO 8601 or one consistent date-time format"
+        raise TrendFileError(
+            src.path,
+            2 if src.kind == "csv" else 1,
+            f"no value of time column {site.trends.time_column!r} is a timestamp "
+            f"(first: {first!r}; expected {want})",
+        )
+
+
+def _points(
+    con: Any, site: SiteConfig, cells: list[Cell], src: Source
+) -> tuple[list[str], list[str]]:
+    mapped = [s.column for s in site.points.values()]
+    if site.trends.shape == "wide":
+        found = sorted(c.point for c in cells)
+    else:
+        found = sorted(
+            str(r[0])
+            for r in con.execute(
+                "select distinct point from _rec where point is not null"
+            ).fetchall()
+            if r[0] in mapped
+        )
+    return found, [p for p in mapped if p not in found]
+
+
+# ---- what it means ---------------------------------------------------------------------------
+
+
+def _staged_sql(
+    src: Source,
+    site: SiteConfig,
+    cells: list[Cell],
+    base: int,
+    changes: list[tsql.Transition],
+    now: pd.Timestamp,
+) -> str:
+    wide = site.trends.shape == "wide"
+    line = {"csv": "r.rec + 1", "parquet": "r.rec"}[src.kind]
+    line += " + coalesce(e.n, 0)" if src.empty_lines else ""
+    empty_join = "asof left join _empty e on r.rec > e.records_before" if src.empty_lines else ""
+    repeated = tsql.in_windows_sql("naive", changes, skipped=False)
+    # in a repeated hour, the n-th time a local time appears (per point in long files)
+    occ = (
+        f"select rec, row_number() over (partition by {'' if wide else 'point, '}naive "
+        f"order by rec) as occ from _rec where {repeated}"
+        if repeated != "false"
+        else "select null::bigint as rec, 1 as occ"
+    )
+    utc = tsql.local_to_utc_sql("p.naive", "occ.occ", base, changes)
+    parsed, si = _values_sql(cells, wide)
+    keep = ["rec", "line", "ts_utc"] + ([] if wide else ["point", "role"])
+    keep += [f"s{c.i}" for c in cells] if wide else ["s0"]
+    return f"""
+        create or replace temp table _staged as
+        with p as (
+            select r.rec, {line} as line, r.naive, r.utc_off, {parsed}
+            from _rec r {empty_join}
+        ),
+        occ as ({occ}),
+        t as (
+            select p.*, coalesce(p.utc_off, {utc}) as ts_utc, {si}
+            from p left join occ using (rec)
+        ),
+        c as materialized (select t.*, {_record_reasons_sql(src, cells, wide, changes, now)} as r0 from t),
+        span as (
+            select quantile_cont(ts_utc, 0.25) as q1, quantile_cont(ts_utc, 0.75) as q3,
+                   count(*) as n
+            from c where r0 is null
+        ),
+        c2 as materialized (select c.*, {_late_reasons_sql(site, cells, wide)} as r1 from c, span),
+        {_duplicates_sql(cells, wide)}
+        select {", ".join("c2." + k for k in keep)},
+               coalesce(c2.r1, d.reason) as reason, d.conflict_with
+        from c2 left join d using (rec)
+    """
+
+
+def _values_sql(cells: list[Cell], wide: bool) -> tuple[str, str]:
+    """(parsed: v = the number as logged, e = nothing logged; si: s = the SI value) per cell.
+    A long record has one cell, whose unit follows from its point."""
+    if wide:
+        parsed = ", ".join(
+            f"try_cast(r.x{c.i} as double) as v{c.i}, coalesce(trim(r.x{c.i}), '') = '' as e{c.i}"
+            for c in cells
+        )
+        return parsed, ", ".join(f"{si_sql(f'v{c.i}', c.unit)} as s{c.i}" for c in cells)
+    role = " ".join(f"when {sql_str(c.point)} then {sql_str(c.role)}" for c in cells)
+    si = " ".join(f"when {sql_str(c.point)} then {si_sql('v0', c.unit)}" for c in cells)
+    parsed = (
+        f"r.point, case r.point {role} end as role, "
+        "try_cast(r.x as double) as v0, coalesce(trim(r.x), '') = '' as e0"
+    )
+    return parsed, f"case point {si} end as s0"
+
+
+def _cell_reason(i: int, lo: str, hi: str) -> str:
+    return (
+        f"case when v{i} is null and not e{i} then 'unparseable_value' "
+        f"when not isfinite(v{i}) then 'non_finite_value' "
+        f"when s{i} < {lo} or s{i} > {hi} then 'out_of_range' end"
+    )
+
+
+def _record_reasons_sql(
+    src: Source, cells: list[Cell], wide: bool, changes: list[tsql.Transition], now: pd.Timestamp
+) -> str:
+    skipped = tsql.in_windows_sql("naive", changes, skipped=True)
+    parts = []
+    if src.truncated:
+        parts.append("case when rec = (select max(rec) from _rec) then 'truncated_line' end")
+    parts.append(
+        "case when ts_utc is null then case when "
+        f"{skipped} then 'nonexistent_local_time' else 'unparseable_timestamp' end end"
+    )
+    if wide:
+        parts += [_cell_reason(c.i, repr(c.lo), repr(c.hi)) for c in cells]
+    else:
+        lo = " ".join(f"when {sql_str(c.point)} then {c.lo!r}" for c in cells)
+        hi = " ".join(f"when {sql_str(c.point)} then {c.hi!r}" for c in cells)
+        parts.append("case when role is null then 'unmapped_point' end")
+        parts.append(_cell_reason(0, f"(case point {lo} end)", f"(case point {hi} end)"))
+    future = (now + FUTURE_TOLERANCE).isoformat()
+    parts.append(f"case when ts_utc > timestamptz '{future}' then 'timestamp_in_future' end")
+    return "coalesce(" + ", ".join(parts) + ")"
+
+
+def _late_reasons_sql(site: SiteConfig, cells: list[Cell], wide: bool) -> str:
+    """Reasons that need the whole file (its span) or come after every other check."""
+    reach = f"((q3 - q1) * 2 + interval {SPAN_TOLERANCE_DAYS} day)"
+    floor = site.trends.min_timestamp_utc.isoformat()
+    nothing = " and ".join(f"e{c.i}" for c in cells) if wide else "e0"
+    return f"""coalesce(r0,
+        case when span.n > {SPAN_MIN_RECORDS} and (ts_utc < q1 - {reach} or ts_utc > q3 + {reach})
+             then 'timestamp_outside_file_span' end,
+        case when ts_utc < timestamptz '{floor}' then 'timestamp_implausible' end,
+        case when {nothing} then 'missing_value' end)"""
+
+
+def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
+    """The same instant (and point) twice: identical repeats after the first are `duplicate`;
+    differing readings are all `duplicate_conflict`, naming the other lines (we cannot know
+    which one is true)."""
+    key = ["ts_utc"] if wide else ["point", "ts_utc"]
+    sig = "[" + ", ".join(f"round(s{c.i}, 9)" for c in cells) + "]" if wide else "round(s0, 9)"
+    return f"""
+        repeated as (
+            select {", ".join(key)} from c2 where r1 is null group by all having count(*) > 1
+        ),
+        groups as (
+            select {", ".join(key)}, count(distinct {sig}) as nd,
+                   string_agg(line::varchar, ', ' order by line) as lines
+            from c2 join repeated using ({", ".join(key)}) where r1 is null group by all
+        ),
+        d as (
+            select c2.rec,
+                   case when g.nd > 1 then 'duplicate_conflict'
+                        when row_number() over (
+                            partition by {", ".join("c2." + k for k in key)} order by c2.rec) > 1
+                        then 'duplicate' end as reason,
+                   case when g.nd > 1 then 'lines ' || g.lines end as conflict_with
+            from c2 join groups g using ({", ".join(key)}) where c2.r1 is null
+        )"""
+
+
+# ---- what goes where -------------------------------------------------------------------------
+
+
+def samples_sql(staged: Staged, site: str, seq: int) -> str:
+    """raw_trends rows of the kept records: site, ingest_seq, line, role, ts_utc, value."""
+    head = f"select {sql_str(site)}, {seq}::bigint, line"
+    if staged.shape == "long":
+        return f"{head}, role, ts_utc, s0 from _staged where reason is null and s0 is not null"
+    return " union all ".join(
+        f"{head}, {sql_str(c.role)}, ts_utc, s{c.i} from _staged "
+        f"where reason is null and s{c.i} is not null"
+        for c in staged.cells
+    )
+
+
+def samples_with_points_sql(staged: Staged) -> str:
+    """The kept samples as line, point, role, ts_utc, value (for reading a file on its own)."""
+    if staged.shape == "long":
+        return "select line, point, role, ts_utc, s0 as value from _staged where reason is null and s0 is not null"
+    return " union all ".join(
+        f"select line, {sql_str(c.point)} as point, {sql_str(c.role)} as role, ts_utc, s{c.i} as value "
+        f"from _staged where reason is null and s{c.i} is not null"
+        for c in staged.cells
+    )
+
+
+def quarantine_sql(staged: Staged, site: str, source_path: str) -> str:
+    """quarantine rows: site, sha256, source_path, line, point, raw_timestamp, raw_value,
+    reason, conflict_with. A wide line is one record: every mapped cell in raw_value."""
+    head = (
+        f"select {sql_str(site)}, {sql_str(staged.source.sha256)}, {sql_str(source_path)}, s.line"
+    )
+    if staged.shape == "long":
+        point, value = "coalesce(r.point, '')", "coalesce(r.x, '')"
+    else:
+        point = "'*'"
+        value = (
+            "concat_ws('; ', "
+            + ", ".join(f"{sql_str(c.point + '=')} || coalesce(r.x{c.i}, '')" for c in staged.cells)
+            + ")"
+        )
+    return (
+        f"{head}, {point}, coalesce(r.raw_ts, ''), {value}, s.reason, s.conflict_with "
+        "from _staged s join _rec r using (rec) where s.reason is not null order by s.line"
+    )

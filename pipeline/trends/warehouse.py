@@ -1,0 +1,127 @@
+"""The DuckDB warehouse: its tables, and a connection that waits for another writer.
+
+Tables (all carry `site`):
+  raw_files    one row per distinct file content ever ingested: sha256, source, archive copy,
+               and the site-file keys its samples were derived with (so a change is noticed)
+  raw_trends   kept samples in SI units, with the file (ingest_seq) and line they came from;
+               the point of a role is in site_points (every sample is derived with the
+               current site file)
+  quarantine   records that failed validation, with the raw text and the reason
+  site_points  the site file's point map (rewritten from the site file at each ingest)
+
+DuckDB has a single writer per file: a second process that opens the warehouse waits for it
+(bounded) instead of failing on the lock.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import duckdb
+
+from pipeline import paths
+
+SCHEMA = """
+create table if not exists raw_files (
+    site varchar, sha256 varchar, source_path varchar, archived_path varchar,
+    ingest_seq bigint, ingested_at timestamptz, rows_in bigint, rows_kept bigint,
+    rows_quarantined bigint, primary key (site, sha256));
+alter table raw_files add column if not exists site_fingerprint varchar;
+alter table raw_files add column if not exists site_spec varchar;
+alter table raw_files add column if not exists file_mtime timestamptz;
+alter table raw_files add column if not exists shape varchar;
+create table if not exists raw_trends (
+    site varchar, ingest_seq bigint, line bigint, role varchar, ts_utc timestamptz,
+    value double);
+create table if not exists quarantine (
+    site varchar, sha256 varchar, source_path varchar, line bigint, point varchar,
+    raw_timestamp varchar, raw_value varchar, reason varchar);
+alter table quarantine add column if not exists conflict_with varchar;
+create table if not exists site_points (
+    site varchar, role varchar, point varchar, unit varchar, kind varchar,
+    max_hold_s bigint, max_fill_s bigint);
+"""
+
+# how long a second writer waits for the warehouse before it gives up
+DEFAULT_WAIT_S = 120.0
+# DuckDB's working memory during ingest; beyond it, it spills to its temp folder
+DEFAULT_MEMORY_LIMIT = "256MB"
+
+
+class WarehouseBusy(ValueError):
+    """Another process holds the warehouse longer than we were willing to wait.
+
+    A ValueError, like every other input problem, so each command reports it in one line."""
+
+
+def ensure_schema(con: Any) -> None:
+    _migrate_raw_trends(con)
+    con.execute(SCHEMA)
+    # working memory bounded (and spilled to disk past it), so memory does not grow with a file
+    limit = os.environ.get("THERMOPILOT_DUCKDB_MEMORY", DEFAULT_MEMORY_LIMIT)
+    con.execute(f"set memory_limit = '{limit}'")
+
+
+def _migrate_raw_trends(con: Any) -> None:
+    """Warehouses from before raw_files.site_fingerprint kept a sha256 and a point per sample:
+    drop those samples (the archive keeps every file) so the next ingest re-derives them."""
+    cols = {
+        r[0]
+        for r in con.execute(
+            "select column_name from information_schema.columns where table_name = 'raw_trends'"
+        ).fetchall()
+    }
+    if cols & {"sha256", "point"}:
+        con.execute("drop table raw_trends")
+        con.execute("delete from quarantine")
+
+
+def connect(database: str | Path | None = None, wait_s: float | None = None) -> Any:
+    """Open the warehouse read-write, waiting up to `wait_s` seconds for another writer."""
+    path = Path(database or paths.warehouse_path())
+    wait = DEFAULT_WAIT_S if wait_s is None else wait_s
+    deadline = time.monotonic() + wait
+    told = False
+    while True:
+        try:
+            con = duckdb.connect(str(path))
+            break
+        except duckdb.IOException as e:
+            if "lock" not in str(e).lower():
+                raise WarehouseBusy(f"{path}: cannot open the warehouse: {_first_line(e)}") from e
+            holder = _lock_holder(str(e))
+            if time.monotonic() >= deadline:
+                raise WarehouseBusy(
+                    f"{path}: in use by another process{holder}; gave up after {wait:.0f} s "
+                    "(run again when it has finished, or raise --wait)"
+                ) from e
+            if not told:
+                print(f"waiting for the warehouse {path} (in use{holder})...", file=sys.stderr)
+                told = True
+            time.sleep(0.2)
+    ensure_schema(con)
+    return con
+
+
+def memory_connection() -> Any:
+    """A throwaway in-memory DuckDB for reading a file on its own (tests, `read_trend_file`);
+    its spill folder is a temp dir, never the working directory."""
+    con = duckdb.connect()
+    con.execute(f"set temp_directory = '{tempfile.gettempdir()}/thermopilot-duckdb'")
+    con.execute(f"set memory_limit = '{DEFAULT_MEMORY_LIMIT}'")
+    return con
+
+
+def _lock_holder(message: str) -> str:
+    m = re.search(r"PID (\d+)", message)
+    return f" (PID {m.group(1)})" if m else ""
+
+
+def _first_line(e: BaseException) -> str:
+    return (str(e).splitlines() or [type(e).__name__])[0]
