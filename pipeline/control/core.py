@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from pipeline.constants import STEP_HOURS
-from pipeline.control.episodes import EPISODE_STEPS, EpisodeData
+from pipeline.control.episodes import EPISODE_STEPS, W_OCC, W_OUT, W_SOLAR, EpisodeData
 from pipeline.control.reward import DEFAULT, F_PER_K, RewardTerms, RewardWeights, reward_terms
 from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import clip_arrays, coil_deadband, mixed_temp_c, supply_load_w
@@ -142,9 +142,9 @@ class ZoneCore:
         w = self.data.disturbances[rows]
         return agent_io.observation(
             self.temp,
-            w[:, 0],
-            w[:, 1],
-            w[:, 2],
+            w[:, W_OUT],
+            w[:, W_SOLAR],
+            w[:, W_OCC],
             self.data.local_hour[rows],
             self.prev_action,
             self.data.site.comfort,
@@ -167,7 +167,7 @@ class ZoneCore:
         rows = self.starts + self.t
         d = self.data
         hour, w = d.local_hour[rows], d.disturbances[rows]
-        air = apply_action(a, d.site, self.temp, w[:, 0], hour)
+        air = apply_action(a, d.site, self.temp, w[:, W_OUT], hour)
         preds = self._predict(air.zone_load_w, w)
         nxt = preds[self.member, np.arange(self.num_envs)]
         spread = preds.max(0) - preds.min(0)
@@ -177,7 +177,7 @@ class ZoneCore:
             a,
             self.prev_action,
             self.temp,
-            w[:, 0],
+            w[:, W_OUT],
             hour,
             nxt,
             air,

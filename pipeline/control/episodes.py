@@ -18,10 +18,12 @@ import pandas as pd
 from pipeline.constants import STEPS_PER_DAY
 from pipeline.control.reward import RewardWeights
 from pipeline.hvac import agent_io
-from pipeline.modnn.windows import FEATURES, W_SLICE, Spans, X, segment_ids
+from pipeline.modnn.windows import FEATURES, OCC, SOLAR, T_OUT, W_SLICE, Spans, X, segment_ids
 from pipeline.site.config import SiteConfig
 
 EPISODE_STEPS = 2 * STEPS_PER_DAY  # paper Table A2: 2-day episodes
+# columns of the disturbance rows (features[:, W_SLICE]), named from the window layout
+W_OUT, W_SOLAR, W_OCC = (c - W_SLICE.start for c in (T_OUT, SOLAR, OCC))
 AIR_SIDE = ("supply_airflow_m3s", "outdoor_airflow_m3s", "supply_temp_c")
 
 
@@ -127,13 +129,26 @@ def measured_transitions(data: EpisodeData, weights: RewardWeights) -> MeasuredT
     prev = np.clip(agent_io.from_setpoints(air[rows - 1], limits), -1.0, 1.0)
     w = f[rows, W_SLICE]
     obs = agent_io.observation(
-        f[rows, X], w[:, 0], w[:, 1], w[:, 2], data.local_hour[rows], prev, comfort
+        f[rows, X], w[:, W_OUT], w[:, W_SOLAR], w[:, W_OCC], data.local_hour[rows], prev, comfort
     )
     w1 = f[rows + 1, W_SLICE]
     nxt = agent_io.observation(
-        f[rows + 1, X], w1[:, 0], w1[:, 1], w1[:, 2], data.local_hour[rows + 1], act, comfort
+        f[rows + 1, X],
+        w1[:, W_OUT],
+        w1[:, W_SOLAR],
+        w1[:, W_OCC],
+        data.local_hour[rows + 1],
+        act,
+        comfort,
     )
     rewards = step_reward(
-        weights, data.site, act, prev, f[rows, X], w[:, 0], data.local_hour[rows], f[rows + 1, X]
+        weights,
+        data.site,
+        act,
+        prev,
+        f[rows, X],
+        w[:, W_OUT],
+        data.local_hour[rows],
+        f[rows + 1, X],
     )[0].total
     return MeasuredTransitions(obs, act.astype(np.float32), rewards.astype(np.float32), nxt)
