@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.site.config import SiteFileError, load_site
 from pipeline.trends.read import TrendFileError, read_trend_file
-from tests.trend_files import wide_frame, wide_site, write_wide
+from tests.trend_files import wide_frame, wide_site, write_parquet, write_wide
 
 
 def _parse(tmp_path: Path, df: pd.DataFrame, **site_kw):
@@ -218,6 +218,15 @@ def test_bad_site_files_name_file_and_key(tmp_path: Path) -> None:
             "site.timezone: unknown time zone",
         ),
         "bad toml": (base + "[[[", "not valid TOML"),
+        "one column, two roles": (
+            base.replace('column = "OA-T"', 'column = "ZN-T"'),
+            "points.zone_temp.column and points.outdoor_temp.column are both 'ZN-T' "
+            "(a column plays one role)",
+        ),
+        "unknown conflict policy": (
+            base.replace("[points]", 'on_conflict = "last_file"\n[points]'),
+            "trends.on_conflict: Input should be 'quarantine' or 'newest_file'",
+        ),
     }
     for what, (text, expected) in cases.items():
         p = tmp_path / f"{what.replace(' ', '_')}.toml"
@@ -225,3 +234,165 @@ def test_bad_site_files_name_file_and_key(tmp_path: Path) -> None:
         with pytest.raises(SiteFileError) as e:
             load_site(p)
         assert str(p) in str(e.value) and expected in str(e.value), (what, str(e.value))
+
+
+# ---- timestamps decided per value, and a floor -------------------------------------------
+
+LOCAL = pd.date_range("2024-06-03 00:00", periods=96, freq="15min", tz="America/New_York")
+
+
+def _with_offsets(n: int, suffix: str) -> list[str]:
+    """The first n steps written with an explicit offset, the rest as naive local time."""
+    utc = LOCAL.tz_convert("UTC")
+    stamped = [
+        (utc[i].strftime("%Y-%m-%dT%H:%M:%SZ") if suffix == "Z" else LOCAL[i].isoformat())
+        for i in range(n)
+    ]
+    return stamped + list(LOCAL[n:].strftime("%Y-%m-%d %H:%M:%S"))
+
+
+TIMESTAMP_CASES = [
+    # (what, Time column, extra [trends] keys, {line: reason} expected in quarantine)
+    ("offsets, then naive local time", _with_offsets(60, "-04:00"), "", {}),
+    ("naive local time after Z", _with_offsets(10, "Z"), "", {}),
+    (
+        "a file dated 1970",
+        list(pd.date_range("1970-01-01", periods=96, freq="15min").strftime("%m/%d/%Y %H:%M")),
+        "",
+        {line: "timestamp_implausible" for line in range(2, 98)},
+    ),
+    (
+        "a floor set by the site file",
+        list(LOCAL.strftime("%m/%d/%Y %H:%M")),
+        "min_timestamp = 2024-06-03T12:00:00",  # UTC: 08:00 in New York
+        {line: "timestamp_implausible" for line in range(2, 2 + 32)},
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("times", "extra", "expected"),
+    [c[1:] for c in TIMESTAMP_CASES],
+    ids=[c[0] for c in TIMESTAMP_CASES],
+)
+def test_timestamps_are_read_per_value(
+    tmp_path: Path, times: list[str], extra: str, expected: dict[int, str]
+) -> None:
+    df = wide_frame().assign(Time=times)
+    pf = _parse(tmp_path, df, extra_trends=extra)
+    _adds_up(pf)
+    assert dict(zip(pf.quarantine["line"], pf.quarantine["reason"], strict=True)) == expected
+    ts = pf.samples[pf.samples["role"] == "zone_temp"]["ts_utc"]
+    if not expected:  # every step read at its true instant: one clock, 15 minutes apart
+        assert ts.iloc[0] == pd.Timestamp("2024-06-03 04:00", tz="UTC")
+        assert (ts.diff().dropna() == pd.Timedelta("15min")).all()
+
+
+# ---- a file that cannot be read at all: one line naming the file (and the line) ------------
+
+
+def _directory(tmp: Path) -> Path:
+    (tmp / "exports").mkdir()
+    return tmp / "exports"
+
+
+def _epoch_csv(tmp: Path) -> Path:
+    df = wide_frame(periods=4).assign(Time=[str(1717372800 + 900 * i) for i in range(4)])
+    return write_wide(tmp, df)
+
+
+def _epoch_parquet(tmp: Path) -> Path:
+    df = wide_frame(periods=4).assign(Time=[1717372800 + 900 * i for i in range(4)])
+    df = df.astype({c: float for c in ["ZN-T", "OA-T", "SOL", "OCC", "LOAD"]})
+    return write_parquet(tmp, df)
+
+
+def _extra_field(tmp: Path) -> Path:
+    p = write_wide(tmp, wide_frame(periods=6))
+    lines = p.read_text().splitlines()
+    lines[3] += ",7"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def _latin1(tmp: Path) -> Path:
+    p = write_wide(tmp, wide_frame(periods=6))
+    data = p.read_bytes().split(b"\n")
+    data[2] = data[2].replace(b"0", b"\xb0", 1)  # a degree sign in Latin-1
+    p.write_bytes(b"\n".join(data))
+    return p
+
+
+REFUSALS = [
+    # (what, file builder, extra [trends] keys, the message after "<file>")
+    ("a directory", _directory, "", ": is a directory (expected a CSV or parquet file)"),
+    (
+        "the wrong time_format",
+        lambda t: write_wide(t, wide_frame(periods=4)),
+        'time_format = "%Y-%m-%d %H:%M:%S"',
+        ", line 2: no value of time column 'Time' is a timestamp (first: '06/03/2024 00:00'; "
+        "expected format '%Y-%m-%d %H:%M:%S')",
+    ),
+    (
+        "epoch seconds",
+        _epoch_csv,
+        "",
+        ", line 2: no value of time column 'Time' is a timestamp (first: '1717372800'; "
+        "expected ISO 8601 or one consistent date-time format)",
+    ),
+    (
+        "an int64 time column in parquet",
+        _epoch_parquet,
+        "",
+        ", line 1: no value of time column 'Time' is a timestamp (first: '1717372800'; "
+        "expected ISO 8601 or one consistent date-time format)",
+    ),
+    (
+        "a line with an extra field",
+        _extra_field,
+        "",
+        ", line 4: malformed CSV: Expected Number of Columns: 6 Found: 7",
+    ),
+    ("not UTF-8", _latin1, "", ", line 3: not UTF-8 text (expected a CSV export)"),
+]
+
+
+@pytest.mark.parametrize(
+    ("build", "extra", "message"), [c[1:] for c in REFUSALS], ids=[c[0] for c in REFUSALS]
+)
+def test_a_file_that_cannot_be_read_is_one_clear_error(
+    tmp_path: Path, build, extra: str, message: str
+) -> None:
+    site = load_site(wide_site(tmp_path, extra_trends=extra))
+    path = build(tmp_path)
+    with pytest.raises(TrendFileError) as e:
+        read_trend_file(path, site)
+    assert str(e.value) == f"{path}{message}"
+
+
+# ---- line numbers and parquet ------------------------------------------------------------
+
+
+def test_line_numbers_stay_true_across_empty_lines(tmp_path: Path) -> None:
+    site = load_site(wide_site(tmp_path))
+    df = wide_frame(periods=6)
+    df.loc[4, "OA-T"] = "ERR"
+    p = write_wide(tmp_path, df)
+    lines = p.read_text().splitlines()
+    # two empty lines, a line of blanks, and an empty line at the end
+    p.write_text("\n".join(lines[:2] + ["", "", *lines[2:4], "   ", *lines[4:]]) + "\n\n")
+    pf = read_trend_file(p, site)
+    _adds_up(pf)
+    assert pf.rows_in == 6 and pf.quarantine["line"].tolist() == [9]  # 6 + 3 blank lines
+    assert p.read_text().splitlines()[8].startswith(df.loc[4, "Time"])
+
+
+def test_parquet_with_typed_timestamps(tmp_path: Path) -> None:
+    site = load_site(wide_site(tmp_path))
+    naive = wide_frame(periods=8).assign(Time=pd.date_range("2024-06-03", periods=8, freq="15min"))
+    aware = naive.assign(Time=naive["Time"].dt.tz_localize("America/New_York"))
+    for name, df in {"naive.parquet": naive, "aware.parquet": aware}.items():
+        pf = read_trend_file(write_parquet(tmp_path, df, name), site)
+        assert (pf.rows_in, pf.rows_kept) == (8, 8), name
+        first = pf.samples[pf.samples["role"] == "zone_temp"]["ts_utc"].iloc[0]
+        assert first == pd.Timestamp("2024-06-03 04:00", tz="UTC"), name

@@ -73,3 +73,36 @@ def write_wide(dir_: Path, df: pd.DataFrame, name: str = "trend.csv", sep: str =
     p = dir_ / name
     df.to_csv(p, index=False, sep=sep)
     return p
+
+
+def write_parquet(dir_: Path, df: pd.DataFrame, name: str = "trend.parquet") -> Path:
+    p = dir_ / name
+    df.to_parquet(p, index=False)
+    return p
+
+
+def with_points(site_text: str, **changes: str) -> str:
+    """The site file with some points' specs replaced, e.g. hvac_load='column = "LOAD", unit = "W"'."""
+    lines = []
+    for line in site_text.splitlines():
+        role = line.split("=", 1)[0].strip()
+        lines.append(f"{role} = {{ {changes[role]} }}" if role in changes else line)
+    return "\n".join(lines) + "\n"
+
+
+def with_trends(site_text: str, extra: str) -> str:
+    """The site file with more keys in its [trends] table."""
+    return site_text.replace("[points]", f"{extra}\n[points]", 1)
+
+
+def run_cli(*argv: str) -> tuple[int, list[str], list[str]]:
+    """`thermopilot ARGV` in this process: exit code, stdout lines, stderr lines."""
+    import contextlib
+    import io
+
+    from pipeline.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(list(argv))
+    return rc, out.getvalue().splitlines(), err.getvalue().splitlines()

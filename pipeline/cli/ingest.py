@@ -49,7 +49,11 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.trends import ingest
 
     site = load_site(args.site)
-    with ingest.connect(args.warehouse, wait_s=args.wait) as con:
+    try:
+        con = ingest.connect(args.warehouse, wait_s=args.wait)
+    except ingest.WarehouseBusy as e:  # another writer kept it longer than we would wait
+        raise UsageError(str(e)) from e
+    with con:
         summary = ingest.ingest_files(con, site, args.files, reprocess=args.reprocess)
         try:
             clean = ingest.build_clean(con, site)

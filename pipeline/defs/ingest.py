@@ -19,6 +19,13 @@ from pipeline.trends.plots import clean_overview_png
 RAW_SUFFIXES = {".csv", ".txt", ".tsv", ".parquet"}
 
 
+class RawTrendsConfig(dg.Config):
+    """`reprocess`: derive every archived file of the site again (a changed site file does so
+    by itself; this is `thermopilot ingest --reprocess`)."""
+
+    reprocess: bool = False
+
+
 @dg.multi_asset(
     specs=[
         dg.AssetSpec(
@@ -38,7 +45,12 @@ RAW_SUFFIXES = {".csv", ".txt", ".tsv", ".parquet"}
     ],
     pool="warehouse",
 )
-def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource):
+def raw_trends(
+    context: dg.AssetExecutionContext,
+    config: RawTrendsConfig,
+    duckdb: DuckDBResource,
+    site: SiteResource,
+):
     cfg = site.load()
     landing = paths.site_landing_dir(cfg.site.name)
     files = sorted(
@@ -47,7 +59,7 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
     if not files:
         raise dg.Failure(f"no raw exports in {landing} (expected CSV or parquet files)")
     with duckdb.get_connection() as con:
-        summary = ingest.ingest_files(con, cfg, files)
+        summary = ingest.ingest_files(con, cfg, files, reprocess=config.reprocess)
         totals = con.execute(
             "select count(*), min(ts_utc), max(ts_utc) from raw_trends where site = ?",
             [cfg.site.name],
@@ -55,10 +67,17 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
         n_points = con.execute(
             "select count(*) from site_points where site = ?", [cfg.site.name]
         ).fetchone()
-    new = [f for f in summary.files if not f.skipped]
+    new = [f for f in summary.files if not f.skipped and not f.rederived]
+    rederived = [f for f in summary.files if f.rederived]
     context.log.info(
-        f"{len(new)} new file(s), {len(files) - len(new)} already ingested (same content)"
+        f"{len(new)} new file(s), {len(rederived)} re-derived, "
+        f"{sum(f.skipped for f in summary.files)} already ingested (same content)"
     )
+    if summary.site_file_changed:
+        context.log.warning(
+            f"site file changed ({summary.site_file_changed}): re-derived {len(rederived)} "
+            "archived file(s)"
+        )
     if summary.rows_in != summary.rows_kept + summary.rows_quarantined:  # the no-loss invariant
         raise dg.Failure(
             f"rows in {summary.rows_in} != kept {summary.rows_kept} + quarantined {summary.rows_quarantined}"
@@ -67,7 +86,8 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
         [
             {
                 "file": f.path.rsplit("/", 1)[-1],
-                "new": not f.skipped,
+                "new": not f.skipped and not f.rederived,
+                "rederived": f.rederived,
                 "rows_in": f.rows_in,
                 "kept": f.rows_kept,
                 "quarantined": f.rows_quarantined,
@@ -86,6 +106,8 @@ def raw_trends(context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: 
             "samples_total": int(totals[0] if totals else 0),
             "span_utc": f"{totals[1]} .. {totals[2]}" if totals else "",
             "landing": dg.MetadataValue.path(str(landing)),
+            "site_file_changed": summary.site_file_changed or "",
+            "conflicts": dg.MetadataValue.json(summary.conflicts),
         },
     )
     yield dg.MaterializeResult(
@@ -129,9 +151,10 @@ def clean_15min(
         df = ingest.build_clean(con, cfg, run_sql=False)
         parquet = ingest.write_clean(con, cfg, df)
     context.log.info(f"clean_15min: {len(df)} rows -> {parquet}")
-    return dg.Output(
-        CleanTable.of(cfg.site.name, parquet, df), metadata=_clean_metadata(df, parquet)
-    )
+    metadata = _clean_metadata(df, parquet)
+    # a mapped point no file had a reading of: every step is a gap (gap_flag 2)
+    metadata["roles_without_data"] = dg.MetadataValue.json(ingest.roles_without_data(df, cfg))
+    return dg.Output(CleanTable.of(cfg.site.name, parquet, df), metadata=metadata)
 
 
 def _frame(table: CleanTable) -> pd.DataFrame:

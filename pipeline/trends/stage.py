@@ -181,18 +181,21 @@ def _require_columns(src: Source, site: SiteConfig, needed: list[str], what: str
         )
 
 
-def _time_sql(src: Source, site: SiteConfig, guessed: str | None) -> tuple[str, str, str]:
-    """(raw text, naive local, UTC instant) of the time column; typed parquet columns as is."""
+def _time_sql(src: Source, site: SiteConfig, guessed: str | None) -> tuple[str, str, str, str]:
+    """(raw text, typed column for the inner select, naive local, UTC instant) of the time
+    column; typed parquet columns are taken as they are."""
     name = site.trends.time_column
     raw = _col(src, name)
     if src.kind == "parquet":
         kind = dict(_describe(src))[name].upper()
-        if kind.startswith("TIMESTAMP WITH TIME ZONE"):
-            return raw, "null::timestamp", ident(name)
+        if "WITH TIME ZONE" in kind or kind.startswith("TIMESTAMPTZ"):
+            typed = f"cast({ident(name)} as timestamptz) as typed_ts"
+            return raw, typed, "null::timestamp", "typed_ts"
         if kind.startswith(("TIMESTAMP", "DATE")):
-            return raw, f"cast({ident(name)} as timestamp)", "null::timestamptz"
+            typed = f"cast({ident(name)} as timestamp) as typed_ts"
+            return raw, typed, "typed_ts", "null::timestamptz"
     naive, utc = tsql.parse_sql("trim(raw_ts)", site.trends.time_format, guessed)
-    return raw, naive, utc
+    return raw, "null as typed_ts", naive, utc
 
 
 def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> None:
@@ -211,14 +214,15 @@ def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> N
     else:
         _require_columns(src, site, [t.time_column, t.point_column, t.value_column], "long-format")
         texts = [f"trim({_col(src, t.point_column)}) as point", f"{_col(src, t.value_column)} as x"]
-    raw, naive, utc = _time_sql(src, site, _guess(con, src, site))
+    raw, typed, naive, utc = _time_sql(src, site, _guess(con, src, site))
     every = [raw] + [_col(src, c) for c in _columns(src, site) if _col(src, c) != raw]
     blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
     sql = f"""
         create or replace temp table _rec as
-        select rec, raw_ts, {naive} as naive, {utc} as utc_off, * exclude (rec, raw_ts, blank)
+        select rec, raw_ts, {naive} as naive, {utc} as utc_off,
+               * exclude (rec, raw_ts, typed_ts, blank)
         from (
-            select row_number() over () as rec, {raw} as raw_ts, {", ".join(texts)},
+            select row_number() over () as rec, {raw} as raw_ts, {typed}, {", ".join(texts)},
                    {blank} as blank
             from {_reader(src)}
         )
@@ -258,7 +262,8 @@ def _read_error(src: Source, e: duckdb.Error) -> TrendFileError:
 def _create_empty_lines(con: Any, empty: list[int]) -> None:
     """DuckDB skips empty lines: for each, how many records precede it, so that a record's
     line is rec + 1 (header) + the empty lines before it."""
-    rows = [(line - 2 - j, j + 1) for j, line in enumerate(empty)]
+    # consecutive empty lines share `records_before`: keep the count after the last of them
+    rows = list({line - 2 - j: j + 1 for j, line in enumerate(empty)}.items())
     con.execute("create or replace temp table _empty (records_before bigint, n bigint)")
     con.executemany("insert into _empty values (?, ?)", rows)
 

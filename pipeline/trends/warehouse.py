@@ -98,7 +98,7 @@ def connect(database: str | Path | None = None, wait_s: float | None = None) -> 
             holder = _lock_holder(str(e))
             if time.monotonic() >= deadline:
                 raise WarehouseBusy(
-                    f"{path}: in use by another process{holder}; gave up after {wait:.0f} s "
+                    f"{path}: in use by another process{holder}; gave up after {wait:g} s "
                     "(run again when it has finished, or raise --wait)"
                 ) from e
             if not told:
