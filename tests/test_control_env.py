@@ -68,9 +68,11 @@ def test_reward_is_the_weighted_sum_of_eq_10() -> None:
     assert terms.total == pytest.approx([expected])
 
 
-def test_default_preset_changes_only_the_energy_weight() -> None:
+def test_default_preset_changes_only_energy_and_comfort_weights() -> None:
     changed = {k for k, v in R.DEFAULT.to_dict().items() if R.PAPER.to_dict()[k] != v}
-    assert changed == {"energy"}
+    assert changed == {"energy", "comfort"}
+    # the baseline's ~1.1 kW mean coil load weighs 0.3-3x the comfort bonus
+    assert 0.3 <= abs(R.DEFAULT.energy) * 1.1 / R.DEFAULT.bonus <= 3.0
 
 
 # --- the environment ---------------------------------------------------------------------

@@ -11,8 +11,8 @@
 
 Scale: with the printed weights (Table A3, `PAPER`) the energy term on the virtual site's
 baseline is about 1e-4 per step against a bonus of 0.04, so an agent ignores energy. `DEFAULT`
-changes only r3, so that the baseline's mean coil load (about 1 kW) weighs about as much as the
-bonus; `term_scales` measures mean |r * l| per term so that the balance is shown, not assumed.
+(below) rebalances r3 and r1; `term_scales` measures mean |r * l| per term so that the balance
+is shown, not assumed.
 """
 
 from __future__ import annotations
@@ -50,9 +50,14 @@ PAPER = RewardWeights(
     bonus=0.04,
     smoothness=-1e-3,
 )
-# r3 = -0.05 per kW: the baseline's mean coil load (~0.8 kW on the virtual site's test days)
-# then costs about the comfort bonus (~1x), inside the 0.3-3x band where neither term drowns the other.
-DEFAULT = replace(PAPER, energy=-0.05)
+# The default changes two weights of Table A3, and says so:
+# - r3 (energy) -1e-4 -> -0.08 per kW: the baseline's mean coil load on the virtual site's train
+#   span (~1.1 kW) then costs ~0.09 per step, 2.3x the comfort bonus (inside 0.3-3x), instead of
+#   ~1e-4, which an agent ignores;
+# - r1 (comfort) -0.1 -> -1.0 per degF: with energy now worth something, a tenth of a degF
+#   outside the bounds must still cost more than the energy it saves, or the agent trades
+#   comfort for kWh (measured: violations of 0.3-0.7 degC*h/day at -0.1).
+DEFAULT = replace(PAPER, energy=-0.08, comfort=-1.0)
 PRESETS = {"default": DEFAULT, "paper": PAPER}
 TERMS = ("comfort", "action", "energy", "airflow", "bonus", "smoothness")
 
@@ -137,4 +142,4 @@ def reward_terms(
 
 def term_scales(terms: RewardTerms) -> dict[str, Any]:
     """Mean |r * l| per term: the table that shows whether any term drowns the others."""
-    return {t: float(np.mean(np.abs(getattr(terms, t)))) for t in TERMS}
+    return {t: float(np.nanmean(np.abs(getattr(terms, t)))) for t in TERMS}  # NaN: a gap

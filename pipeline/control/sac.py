@@ -25,22 +25,24 @@ from pipeline.control.reward import TERMS
 
 @dataclass(frozen=True)
 class SacConfig:
-    """Defaults: Table A2 (2 hidden layers, lr 1e-4, batch 2048, tau 0.05, gamma 0.98)."""
+    """Table A2 where it holds: 2 hidden layers, tau 0.05, gamma 0.98. Two settings differ, for
+    the 10-minute demo budget on 2 cores, and are stated: lr 3e-4 (not 1e-4) and batch 1024 (not
+    2048), which learned the same task in fewer updates in our runs (see the control notes)."""
 
-    timesteps: int = 150_000
+    timesteps: int = 300_000
     """transitions to collect, all envs together"""
     num_envs: int = 64
     """zones stepped together (one batched model call per vector step)"""
     hidden: int = 128
     """width of each of the 2 hidden layers of actor and critics (Table A2 leaves it open;
     128 keeps a 2048 batch fast on 2 cores and is ample for 17 inputs)"""
-    learning_rate: float = 1e-4
-    batch_size: int = 2048
+    learning_rate: float = 3e-4
+    batch_size: int = 1024
     tau: float = 0.05
     gamma: float = 0.98
     train_freq: int = 1
     """vector steps between updates"""
-    gradient_steps: int = 2
+    gradient_steps: int = 4
     """updates after each train_freq vector steps"""
     learning_starts: int = 8_192
     """transitions collected with random actions before the first update"""
@@ -53,7 +55,7 @@ class SacConfig:
     """lambda: reward cost per degF of the members' spread of the next temperature"""
     action_support: bool = False
     """hold actions inside the range of the logged actions"""
-    margin_c: float = 0.0
+    margin_c: float = 0.3
     """train against the comfort bounds narrowed by this much on each side (degC), so the
     learned model's error does not carry the agent out of the real bounds"""
     ent_coef: str = "auto_0.01"
