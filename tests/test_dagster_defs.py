@@ -34,6 +34,12 @@ def _graph() -> dict[str, dict]:
             "deps": sorted(p.to_user_string() for p in node.parent_keys),
             "checks": sorted(c.name for c in node.check_keys),
         }
+    # jobs, sensors and schedules are wiring too (names are partition-ready: no site inside)
+    out["__jobs__"] = {"names": sorted(j.name for j in d.jobs or [])}  # type: ignore[union-attr]
+    out["__sensors__"] = {"names": sorted(x.name for x in d.sensors or [])}  # type: ignore[union-attr]
+    out["__schedules__"] = {
+        "names": sorted(f"{x.name} {x.cron_schedule}" for x in d.schedules or [])  # type: ignore[union-attr]
+    }
     return out
 
 

@@ -90,9 +90,8 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
 
         # July arrives: heat lamps replace people; the old model's residuals grow
         shutil.copy(july, landing / july.name)
-        ingest_only = [
-            a.key for a in ASSETS if a.key.path[-1] not in ("regime_windows", "pimodnn_model")
-        ]
+        keep = ("regime_windows", "pimodnn_model")
+        ingest_only = [k for a in ASSETS for k in a.keys if k.path[-1] not in keep]
         assert _materialize(instance, resources, selection=ingest_only).success
         tick = drift_defs.residual_drift_sensor(
             dg.build_sensor_context(cursor=before.cursor, instance=instance)
