@@ -1,7 +1,7 @@
 """A small dbt-like loader: one `.sql` file per model in `dbt_like_sql/`, `{{ ref('name') }}`
 for dependencies and `{{ var('name') }}` for the constants of `pipeline/constants.py` (so the
 SQL writes no third copy of rho, c_p or the step). Each model becomes a DuckDB table of the
-same name.
+same name, or a view when its first line is `-- materialized: view` (as dbt's staging models).
 
 Plain Python (no Dagster): `pipeline.defs.sql_assets` turns these models into assets, and
 the CLI runs them directly with `run_models`.

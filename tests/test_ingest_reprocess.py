@@ -126,3 +126,35 @@ def test_a_warehouse_of_the_earlier_layout_is_migrated_by_rederiving(tmp_path: P
         summary = ingest.ingest_files(con, site, [f])
         assert summary.site_file_changed == "derived by an earlier version of ThermoPilot"
         assert con.execute("select count(*) from raw_trends").fetchone()[0] == 96 * 5
+
+
+def test_the_dagster_asset_reprocesses_on_request(tmp_path: Path, isolated_state: Path) -> None:
+    import dagster as dg
+    from dagster_duckdb import DuckDBResource
+
+    from pipeline.defs import ingest as ingest_defs
+    from pipeline.defs.site_resource import SiteResource
+
+    site_file = write_site(tmp_path, BASE)
+    landing = isolated_state / "landing" / "test-wide"
+    landing.mkdir(parents=True)
+    write_wide(landing, wide_frame())
+    resources = {
+        "duckdb": DuckDBResource(database=str(isolated_state / "wh.duckdb")),
+        "site": SiteResource(site_file=str(site_file)),
+    }
+
+    def materialize(reprocess: bool) -> dict:
+        config = {"ops": {"raw_trends": {"config": {"reprocess": reprocess}}}}
+        result = dg.materialize([ingest_defs.raw_trends], resources=resources, run_config=config)
+        (mat,) = [
+            m
+            for m in result.get_asset_materialization_events()
+            if m.asset_key.path == ["raw_trends"]
+        ]
+        return mat.materialization.metadata
+
+    assert materialize(False)["site_file_changed"].value == ""
+    again = materialize(True)
+    assert again["site_file_changed"].value == "reprocess requested"
+    assert (again["rows_in"].value, again["rows_kept"].value) == (96, 96)

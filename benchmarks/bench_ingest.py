@@ -1,0 +1,143 @@
+"""Ingest speed and memory on two years of 1-minute data for one zone (1.05 M lines, 6 columns).
+
+Run: python benchmarks/bench_ingest.py [--days 730] [--keep]
+Generates the export (naive local wall-clock time, so autumn's repeated hour is in it) under
+benchmarks/out/ (git-ignored), then in the same run times
+  - DuckDB's bare read_csv of the file (best of 3), the reference;
+  - `thermopilot ingest` of the file in a fresh state folder (a separate process: the wall time
+    a user sees, imports included), with its peak resident memory;
+and prints lines/s, the ratio to read_csv (target <= 10x, goal 5x), the peak memory (target
+<= 600 MB, goal 300 MB) and the accounting (rows in = kept + quarantined).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import duckdb
+import numpy as np
+import pandas as pd
+
+OUT = Path(__file__).resolve().parent / "out"
+SITE = """
+[site]
+name = "bench-zone"
+timezone = "America/New_York"
+[trends]
+shape = "wide"
+time_column = "Time"
+time_format = "%m/%d/%Y %H:%M"
+[points]
+zone_temp    = { column = "ZN-T",  unit = "degF" }
+outdoor_temp = { column = "OA-T",  unit = "degF" }
+solar        = { column = "SOL",   unit = "W/m2" }
+occupancy    = { column = "OCC",   unit = "count" }
+hvac_load    = { column = "LOAD",  unit = "W" }
+"""
+CLI = "import sys; from pipeline.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def generate(path: Path, days: int, seed: int = 0) -> int:
+    """A BMS-like wide export: one line a minute, local wall-clock time as the BMS logs it."""
+    utc = pd.date_range("2023-01-01 05:00", periods=days * 24 * 60, freq="1min", tz="UTC")
+    local = utc.tz_convert("America/New_York").tz_localize(None)
+    rng = np.random.default_rng(seed)
+    day = 2 * np.pi * np.arange(len(utc)) / 1440
+    minute_of_day = local.hour * 60 + local.minute
+    df = pd.DataFrame(
+        {
+            "Time": local.strftime("%m/%d/%Y %H:%M"),
+            "ZN-T": np.round(72 + 2 * np.sin(day) + rng.normal(0, 0.1, len(utc)), 4),
+            "OA-T": np.round(60 + 15 * np.sin(day - 1) + rng.normal(0, 0.5, len(utc)), 3),
+            "SOL": np.round(np.clip(800 * np.sin(day - 1.57), 0, None), 2),
+            "OCC": np.where((minute_of_day > 480) & (minute_of_day < 1080), 3, 0),
+            "LOAD": np.round(-2000 + 500 * np.sin(day), 3),
+        }
+    )
+    df.to_csv(path, index=False)
+    return len(df) + 1
+
+
+def bare_read_csv(path: Path) -> float:
+    best = float("inf")
+    for _ in range(3):
+        with duckdb.connect() as con:
+            t0 = time.perf_counter()
+            con.execute(f"create table t as select * from read_csv('{path}')")
+            best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def timed_ingest(path: Path, work: Path) -> tuple[float, float, dict]:
+    """Wall seconds, peak RSS (MB) and the JSON summary of `thermopilot ingest` in a fresh state."""
+    state = work / "state"
+    shutil.rmtree(state, ignore_errors=True)
+    site = work / "site.toml"
+    site.write_text(SITE)
+    summary = work / "summary.json"
+    env = {**os.environ, "THERMOPILOT_STATE": str(state)}
+    env.pop("THERMOPILOT_DUCKDB", None)
+    argv = [
+        sys.executable,
+        "-c",
+        CLI,
+        "ingest",
+        "--site",
+        str(site),
+        str(path),
+        "--json",
+        str(summary),
+    ]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    seconds = time.perf_counter() - t0
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"thermopilot ingest failed (exit {os.waitstatus_to_exitcode(status)})")
+    return seconds, usage.ru_maxrss / 1024, json.loads(summary.read_text())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--days", type=int, default=730)
+    ap.add_argument("--keep", action="store_true", help="keep the generated file for the next run")
+    args = ap.parse_args()
+    OUT.mkdir(exist_ok=True)
+    data = OUT / f"zone_1min_{args.days}d.csv"
+    if not data.exists():
+        t0 = time.perf_counter()
+        generate(data, args.days)
+        print(f"generated {data} in {time.perf_counter() - t0:.1f} s")
+    lines = sum(1 for _ in data.open("rb"))
+    size_mb = data.stat().st_size / 2**20
+    reference = bare_read_csv(data)
+    with tempfile.TemporaryDirectory() as tmp:
+        seconds, peak_mb, summary = timed_ingest(data, Path(tmp))
+    ratio = seconds / reference
+    adds_up = summary["rows_in"] == summary["rows_kept"] + summary["rows_quarantined"]
+    print(f"file: {lines:,} lines, {size_mb:.0f} MB")
+    print(f"DuckDB bare read_csv: {reference:.2f} s")
+    print(
+        f"thermopilot ingest:   {seconds:.2f} s = {lines / seconds:,.0f} lines/s, "
+        f"{ratio:.1f}x read_csv (target <= 10x, goal 5x), peak memory {peak_mb:.0f} MB "
+        "(target <= 600 MB, goal 300 MB)"
+    )
+    print(
+        f"rows in {summary['rows_in']:,} = kept {summary['rows_kept']:,} + quarantined "
+        f"{summary['rows_quarantined']:,} ({'adds up' if adds_up else 'DOES NOT ADD UP'}); "
+        f"reasons {summary['quarantine_reasons']}; clean rows {summary['clean_rows']:,}"
+    )
+    if not args.keep:
+        data.unlink()
+
+
+if __name__ == "__main__":
+    main()
