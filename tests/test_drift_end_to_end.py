@@ -31,7 +31,9 @@ CHANGE = dt.date(2025, 7, 1)
 def _site_without_regimes(tmp: Path) -> Path:
     text = (PROJECT_ROOT / "sites" / "virtual_office.toml").read_text()
     text = re.sub(r"\[\[regimes\]\][^\[]*", "", text)  # the change is not declared
-    text += "\n[drift]\nthreshold_ratio = 2.0\ndays = 3\nmin_regime_days = 10\n"
+    # the old model's daily error rises 1.5-1.9x its validation error in the first heat-lamp days
+    # on this site, so this site file sets the threshold at 1.4 (the default 2 would not fire)
+    text += "\n[drift]\nthreshold_ratio = 1.4\ndays = 3\nmin_regime_days = 10\n"
     path = tmp / "virtual_office_undeclared.toml"
     path.write_text(text)
     return path
@@ -96,7 +98,11 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
         tick = drift_defs.residual_drift_sensor(
             dg.build_sensor_context(cursor=before.cursor, instance=instance)
         )
-        assert len(tick.run_requests) == 1 and len(tick.asset_events) == 1
+        daily = JsonIOManager().value(dg.AssetKey("model_residuals"))["daily"]
+        assert len(tick.run_requests) == 1 and len(tick.asset_events) == 1, (
+            tick.skip_reason,
+            daily,
+        )
         request = tick.run_requests[0]
         boundary = dt.date.fromisoformat(request.tags["thermopilot/boundary"])
         assert abs((boundary - CHANGE).days) <= 2

@@ -82,4 +82,4 @@ def test_the_pure_decision_keeps_the_cursor_monotone() -> None:
 def test_retrain_config_trains_on_the_new_regime_only() -> None:
     cfg = retrain_run_config("2025-07-01", 20.0)["ops"]["regime_windows"]["config"]
     assert cfg["train_days"] + cfg["val_days"] + cfg["test_days"] <= 19
-    assert min(cfg["val_days"], cfg["test_days"]) >= 1 and cfg["train_days"] >= 1
+    assert min(cfg["val_days"], cfg["test_days"]) >= 3 and cfg["train_days"] >= 3

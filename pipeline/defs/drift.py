@@ -146,10 +146,10 @@ def drift_tick(cursor: dict[str, Any], storage_id: int | None, md: dict[str, Any
 
 
 def retrain_run_config(boundary: str, days_since: float) -> dict[str, Any]:
-    """Train on the new regime only: its days split 60/20/20, test and validation >= 1 day."""
-    usable = max(int(days_since) - 1, 3)
-    test = max(1, usable // 5)
-    val = max(1, usable // 5)
+    """Train on the new regime only: its days split about 60/20/20, with at least 3 days each for
+    validation and test (a 2-day span can fall on one logger gap and hold no window)."""
+    usable = max(int(days_since) - 1, 9)
+    test = val = max(3, usable // 5)
     return {
         "ops": {
             "regime_windows": {

@@ -24,7 +24,9 @@ class Residuals:
     val_mae_c: float
     threshold_ratio: float
     days_required: int
-    streak_days: int  # consecutive days above the threshold, ending at the last day
+    streak_days: (
+        int  # length of the latest long-enough run above the threshold (or the trailing one)
+    )
     suggested_boundary: str | None  # local date where the streak began
     days_since_boundary: float  # clean days from the boundary to the end of the data
     last_ratio: float | None
@@ -74,6 +76,25 @@ def daily_mae(bundle: Any, clean: pd.DataFrame, starts: np.ndarray) -> np.ndarra
     return out
 
 
+def _latest_run(daily: list[dict[str, Any]], threshold: float, required: int) -> tuple[int, int]:
+    """(length, first index) of the latest run of days above `threshold` that is at least
+    `required` long; else of the run still going at the end (possibly 0). Residuals arrive in
+    batches as often as daily, so a drift that began and was followed by more days counts."""
+    above = [row["ratio"] > threshold for row in daily]
+    runs, start = [], None
+    for i, a in enumerate([*above, False]):
+        if a and start is None:
+            start = i
+        elif not a and start is not None:
+            runs.append((i - start, start))
+            start = None
+    long_enough = [r for r in runs if r[0] >= required]
+    if long_enough:
+        return long_enough[-1]
+    trailing = runs[-1] if runs and runs[-1][0] + runs[-1][1] == len(daily) else (0, len(daily))
+    return trailing
+
+
 def residual_report(
     clean: pd.DataFrame,
     starts: np.ndarray,
@@ -92,12 +113,8 @@ def residual_report(
         for d, m, r in zip(dates, mae, ratio, strict=True)
         if np.isfinite(m)
     ]
-    streak = 0
-    for row in reversed(daily):
-        if row["ratio"] <= threshold_ratio:
-            break
-        streak += 1
-    boundary = daily[len(daily) - streak]["date"] if streak else None
+    streak, first = _latest_run(daily, threshold_ratio, days_required)
+    boundary = daily[first]["date"] if streak else None
     since = 0.0
     if boundary is not None:
         start = pd.Timestamp(boundary).tz_localize(tz).tz_convert("UTC")
