@@ -9,9 +9,11 @@ the CLI runs them directly with `run_models`.
 
 from __future__ import annotations
 
+import contextlib
 import graphlib
 import hashlib
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -91,8 +93,27 @@ def execution_order(models: dict[str, SqlModel]) -> list[str]:
         raise SqlModelError(f"dbt_like_sql: cycle between models {e.args[1]}") from e
 
 
+@contextlib.contextmanager
+def deterministic(con: Any) -> Iterator[None]:
+    """One DuckDB thread while the models compute: parallel aggregates add floats in an order
+    that varies from run to run (three identical builds of the virtual site's clean table gave
+    two different results), and the clean table's content hash, which the fits and the study
+    cache on, must not."""
+    prev = int(con.execute("select current_setting('threads')").fetchone()[0])
+    con.execute("SET threads TO 1")
+    try:
+        yield
+    finally:
+        con.execute(f"SET threads TO {prev}")
+
+
 def run_model(con: Any, model: SqlModel) -> int:
     """Materialise one model as a table or view; return its row count."""
+    with deterministic(con):
+        return _run_model(con, model)
+
+
+def _run_model(con: Any, model: SqlModel) -> int:
     kind = model.materialized
     existing = con.execute(
         "select table_type from information_schema.tables where table_name = ? "

@@ -358,9 +358,11 @@ def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFram
     """Run the SQL models (unless Dagster already did) and assemble clean_15min for a site."""
     if run_sql:
         sqlmodels.run_models(con)
-    df = con.execute(
-        "select * exclude (site) from trends_15min where site = ? order by ts_utc", [site.site.name]
-    ).df()
+    with sqlmodels.deterministic(con):  # the models may be views: they compute here
+        df = con.execute(
+            "select * exclude (site) from trends_15min where site = ? order by ts_utc",
+            [site.site.name],
+        ).df()
     if df.empty:
         raise ValueError(f"site {site.site.name!r}: no clean data ({_why_no_data(con, site)})")
     df["ts_utc"] = pd.to_datetime(df["ts_utc"], utc=True)

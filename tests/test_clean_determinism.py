@@ -1,0 +1,42 @@
+"""The clean table is a function of its inputs, bit for bit: the fits and the study cache on its
+content hash. DuckDB's parallel aggregates add floats in a varying order, so the SQL models run
+on one thread (sqlmodels.deterministic); this builds the virtual site's table repeatedly."""
+
+from __future__ import annotations
+
+import datetime as dt
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline import sqlmodels
+from pipeline.paths import PROJECT_ROOT
+from pipeline.site.config import load_site
+from pipeline.trends import ingest
+
+
+@pytest.mark.slow
+def test_identical_builds_give_identical_clean_tables(tmp_path: Path) -> None:
+    from pipeline.virtual_site.simulate import simulate_site
+
+    result = simulate_site(days=120, start=dt.date(2025, 5, 1), out_dir=tmp_path / "trends", seed=3)
+    site = load_site(PROJECT_ROOT / "sites" / "virtual_office.toml")
+    hashes = set()
+    with ingest.connect(tmp_path / "wh.duckdb") as con:
+        ingest.ingest_files(con, site, result.files)
+        threads = con.execute("select current_setting('threads')").fetchone()[0]
+        for _ in range(5):
+            df = ingest.build_clean(con, site)
+            hashes.add(int(pd.util.hash_pandas_object(df, index=False).sum()))
+        # the one-thread section leaves the connection's own setting as it found it
+        assert con.execute("select current_setting('threads')").fetchone()[0] == threads
+    assert len(hashes) == 1
+
+
+def test_deterministic_restores_the_thread_count(tmp_path: Path) -> None:
+    with ingest.connect(tmp_path / "wh.duckdb") as con:
+        con.execute("SET threads TO 2")
+        with sqlmodels.deterministic(con):
+            assert con.execute("select current_setting('threads')").fetchone()[0] == 1
+        assert con.execute("select current_setting('threads')").fetchone()[0] == 2
