@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from stable_baselines3.common.callbacks import BaseCallback
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -39,18 +40,36 @@ def env_steps_per_s(source: EnvSource, n: int, seconds: float) -> float:
     return steps * n / (time.perf_counter() - t0)
 
 
+class _Window(BaseCallback):
+    """Times `seconds` of learning once updates have started, then stops the run."""
+
+    def __init__(self, seconds: float) -> None:
+        super().__init__()
+        self.seconds, self.t0, self.u0, self.n0 = seconds, 0.0, 0, 0
+        self.rate: dict[str, float] = {}
+
+    def _on_step(self) -> bool:
+        m = self.model
+        if m._n_updates == 0:
+            return True
+        if not self.t0:
+            self.t0, self.u0, self.n0 = time.perf_counter(), m._n_updates, m.num_timesteps
+            return True
+        dt = time.perf_counter() - self.t0
+        if dt < self.seconds:
+            return True
+        self.rate = {
+            "updates_per_s": (m._n_updates - self.u0) / dt,
+            "transitions_per_s": (m.num_timesteps - self.n0) / dt,
+        }
+        return False
+
+
 def sac_rate(agent, seconds: float) -> dict[str, float]:
-    """Updates/s and transitions/s once learning has started (warm-up excluded)."""
-    agent.learn(total_timesteps=agent.learning_starts + agent.n_envs * 4, reset_num_timesteps=True)
-    u0, n0, t0 = agent._n_updates, agent.num_timesteps, time.perf_counter()
-    chunk = max(agent.n_envs * 8, 256)
-    while time.perf_counter() - t0 < seconds:
-        agent.learn(total_timesteps=chunk, reset_num_timesteps=False)
-    dt = time.perf_counter() - t0
-    return {
-        "updates_per_s": (agent._n_updates - u0) / dt,
-        "transitions_per_s": (agent.num_timesteps - n0) / dt,
-    }
+    """Updates/s and transitions/s in one learn() call, warm-up excluded."""
+    window = _Window(seconds)
+    agent.learn(total_timesteps=10**9, callback=window)
+    return window.rate
 
 
 def main() -> None:
