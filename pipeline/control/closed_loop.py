@@ -35,6 +35,7 @@ from pipeline.virtual_site.report import (
     FAN_DESIGN_M3S,
     FAN_DESIGN_W,
     daily_report,
+    simulated_days,
     site_report,
 )
 from pipeline.virtual_site.simulate import run_closed_loop
@@ -175,7 +176,7 @@ def _saving(agent: float, other: float) -> float:
 
 
 def _local_days(df: pd.DataFrame) -> np.ndarray:
-    return df["local_time"].map(lambda t: t.date().isoformat()).to_numpy()
+    return simulated_days(df)
 
 
 def generalisation(

@@ -20,7 +20,6 @@ from stable_baselines3.common.callbacks import BaseCallback
 from pipeline.control.envs import EnvSource, ZoneVecEnv
 from pipeline.control.episodes import EPISODE_STEPS, measured_transitions
 from pipeline.control.replay import HybridReplayBuffer
-from pipeline.control.reward import TERMS
 
 
 @dataclass(frozen=True)
@@ -71,35 +70,43 @@ class SacConfig:
 
 
 class Progress(BaseCallback):
-    """Calls `report(dict)` every `every` transitions: steps, episode reward, term scales."""
+    """Calls `report(dict)` every `every` transitions and at the end: steps, reward, updates."""
 
     def __init__(self, report: Callable[[dict[str, Any]], None], every: int) -> None:
         super().__init__()
         self.report, self.every, self.next_at = report, every, every
         self.t0 = time.perf_counter()
         self.curve: list[dict[str, Any]] = []
-        self._sum = np.zeros(len(TERMS) + 1)
+        self._sum = np.zeros(1)
         self._n = 0
 
     def _on_step(self) -> bool:
-        core = self.training_env.core  # type: ignore[attr-defined]
         self._sum[0] += float(np.mean(self.locals["rewards"]))
         self._n += 1
         if self.num_timesteps >= self.next_at:
             self.next_at += self.every
-            row = {
-                "timesteps": int(self.num_timesteps),
-                "seconds": round(time.perf_counter() - self.t0, 1),
-                "mean_step_reward": self._sum[0] / max(self._n, 1),
-                "episode_reward": self._sum[0] / max(self._n, 1) * EPISODE_STEPS,
-                "updates": int(self.model._n_updates),
-                "episode_starts": int(len(core.data.starts)),
-            }
-            self.curve.append(row)
-            self.report(row)
-            self._sum[:] = 0
-            self._n = 0
+            self._record()
         return True
+
+    def _on_training_end(self) -> None:
+        if self._n:  # the steps since the last report, so even a short run has a curve
+            self._record()
+
+    def _record(self) -> None:
+        core = self.training_env.core  # type: ignore[attr-defined]
+        mean = float(self._sum[0] / max(self._n, 1))
+        row = {
+            "timesteps": int(self.num_timesteps),
+            "seconds": round(time.perf_counter() - self.t0, 1),
+            "mean_step_reward": mean,
+            "episode_reward": mean * EPISODE_STEPS,
+            "updates": int(self.model._n_updates),
+            "episode_starts": int(len(core.data.starts)),
+        }
+        self.curve.append(row)
+        self.report(row)
+        self._sum[:] = 0
+        self._n = 0
 
 
 def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[SAC, ZoneVecEnv]:

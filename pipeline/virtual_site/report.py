@@ -68,10 +68,18 @@ def site_report(truth: pd.DataFrame) -> dict[str, Any]:
     return report
 
 
+def simulated_days(truth: pd.DataFrame) -> np.ndarray:
+    """The date of each row's simulated day: blocks of STEPS_PER_DAY rows from the start, dated
+    by their first row. EnergyPlus runs on standard time, so in summer a simulated day runs from
+    01:00 to 00:45 daylight time and calendar dates would split it in two."""
+    first = truth["local_time"].iloc[::STEPS_PER_DAY].map(lambda t: t.date().isoformat())
+    return np.repeat(first.to_numpy(), STEPS_PER_DAY)[: len(truth)]
+
+
 def daily_report(truth: pd.DataFrame) -> list[dict[str, Any]]:
-    """The same figures per local calendar day."""
-    day = truth["local_time"].map(lambda t: t.date().isoformat())
-    return [{"date": d, **_summary(part)} for d, part in truth.groupby(day.to_numpy(), sort=True)]
+    """The same figures per simulated day."""
+    day = simulated_days(truth)
+    return [{"date": d, **_summary(part)} for d, part in truth.groupby(day, sort=True)]
 
 
 def report_markdown(report: dict[str, Any]) -> str:
