@@ -12,6 +12,7 @@ from pipeline.paths import PROJECT_ROOT
 
 SITE = str(PROJECT_ROOT / "sites" / "link_office.toml")
 DAYS = ["--train-days", "1", "--val-days", "1", "--test-days", "1"]
+REAL = str(PROJECT_ROOT.parent / "shared" / "data" / "link_office_2021" / "link_office_2021.csv")
 
 
 def _data(tmp: Path) -> str:
@@ -77,6 +78,23 @@ CASES = [
         "expected comma-separated whole days, got 'a,b'",
     ),
     (lambda t: ["nonsense"], "thermopilot", "invalid choice: 'nonsense'"),
+    (
+        lambda t: [
+            "fit",
+            "--site",
+            SITE,
+            "--data",
+            REAL,
+            "--train-days",
+            "1",
+            "--val-days",
+            "3",
+            "--test-days",
+            "3",
+        ],
+        "fit",
+        "the train span (--train-days 1) holds no complete 192-step window",
+    ),
 ]
 
 
@@ -84,7 +102,10 @@ CASES = [
 def test_bad_input_is_exit_2_and_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], argv, command: str, text: str
 ) -> None:
-    rc = cli.main(argv(tmp_path))
+    args = argv(tmp_path)
+    if REAL in args and not Path(REAL).is_file():
+        pytest.skip(f"real data set not at {REAL}")
+    rc = cli.main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1, err

@@ -69,8 +69,12 @@ def _load_inputs(args: argparse.Namespace) -> tuple[Any, Any]:
         if not Path(f).is_file():
             raise UsageError(f"{f}: file not found")
     site = load_site(args.site)
+    from pipeline.trends.read import TrendFileError
+
     try:  # a throwaway warehouse: the fit sees these files, not what else the site holds
         clean = clean_from_files(site, args.data)
+    except TrendFileError:
+        raise  # it names the file already
     except ValueError as e:  # e.g. no row of the files survived ingestion
         raise UsageError(f"{', '.join(map(str, args.data))}: {e}") from e
     return site, clean
@@ -91,14 +95,22 @@ def _model_config(args: argparse.Namespace) -> Any:
 
 
 def _split(args: argparse.Namespace, clean: Any) -> Any:
-    from pipeline.modnn.windows import split_spans
+    from pipeline.modnn.windows import split_spans, window_starts
 
+    files = ", ".join(map(str, args.data))
     try:
-        return split_spans(
+        spans = split_spans(
             clean, args.train_days, args.val_days, args.test_days, regime=args.regime
         )
     except ValueError as e:
-        raise UsageError(f"{', '.join(map(str, args.data))}: {e}") from e
+        raise UsageError(f"{files}: {e}") from e
+    for span, flag in zip(spans.all(), ("--train-days", "--val-days", "--test-days"), strict=True):
+        if len(window_starts(clean, span)) == 0:  # shorter than one 192-step window, or all gaps
+            raise UsageError(
+                f"{files}: the {span.name} span ({flag} {getattr(args, flag[2:].replace('-', '_')):g}) "
+                "holds no complete 192-step window (48 h with no long gap)"
+            )
+    return spans
 
 
 def _summary_line(out: dict[str, Any]) -> str:
