@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import duckdb
@@ -15,10 +14,12 @@ import duckdb
 from tests.trend_files import wide_frame, wide_site, write_wide
 
 CLI = "import sys; from pipeline.cli import main; sys.exit(main(sys.argv[1:]))"
-# holds the warehouse open (as a running ingest would) until it is told to stop
+# holds the warehouse open (as a running ingest would) until a line arrives on its stdin: the
+# test releases it only once both ingests have said they wait, so no timing is assumed (a busy
+# machine can take longer to start a process than any fixed hold)
 HOLDER = """
-import sys, time, duckdb
-con = duckdb.connect(sys.argv[1]); print("holding", flush=True); time.sleep(float(sys.argv[2]))
+import sys, duckdb
+con = duckdb.connect(sys.argv[1]); print("holding", flush=True); sys.stdin.readline()
 """
 
 
@@ -31,14 +32,26 @@ def _ingest(*args: str) -> subprocess.Popen[str]:
     )
 
 
-def _hold(warehouse: Path, seconds: float) -> subprocess.Popen[str]:
+def _hold(warehouse: Path) -> subprocess.Popen[str]:
     p = subprocess.Popen(
-        [sys.executable, "-c", HOLDER, str(warehouse), str(seconds)],
+        [sys.executable, "-c", HOLDER, str(warehouse)],
+        stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
     )
     assert p.stdout is not None and p.stdout.readline().strip() == "holding"
     return p
+
+
+def _line_with(p: subprocess.Popen[str], text: str) -> str:
+    """stderr of `p` up to and including the first line holding `text` (all of it at EOF)."""
+    assert p.stderr is not None
+    seen = ""
+    while True:
+        line = p.stderr.readline()
+        seen += line
+        if not line or text in line:
+            return seen
 
 
 def test_two_concurrent_ingests_both_land(tmp_path: Path, isolated_state: Path) -> None:
@@ -47,15 +60,16 @@ def test_two_concurrent_ingests_both_land(tmp_path: Path, isolated_state: Path) 
     b = write_wide(tmp_path, wide_frame("2024-06-10", periods=96 * 7), name="week2.csv")
     warehouse = isolated_state / "warehouse.duckdb"
     duckdb.connect(str(warehouse)).close()
-    holder = _hold(warehouse, 1.5)  # both start while the warehouse is taken
+    holder = _hold(warehouse)  # both start while the warehouse is taken
     procs = [
         _ingest("--site", site, str(f), "--json", str(tmp_path / f"{f.stem}.json")) for f in (a, b)
     ]
+    first = [_line_with(p, "waiting for the warehouse") for p in procs]  # both are waiting
+    holder.communicate("release\n", timeout=10)
     results = [p.communicate(timeout=120) for p in procs]
-    holder.wait(timeout=10)
-    for p, (_out, err) in zip(procs, results, strict=True):
-        assert p.returncode == 0, err
-        assert "Traceback" not in err and "waiting for the warehouse" in err
+    for p, seen, (_out, err) in zip(procs, first, results, strict=True):
+        assert p.returncode == 0, seen + err
+        assert "Traceback" not in seen + err and "waiting for the warehouse" in seen
     with duckdb.connect(str(warehouse), read_only=True) as con:
         files = con.execute("select source_path, rows_kept from raw_files order by 1").fetchall()
         clean = con.execute("select count(*) from clean_15min").fetchone()[0]
@@ -69,17 +83,15 @@ def test_a_wait_that_runs_out_is_one_line(tmp_path: Path, isolated_state: Path) 
     f = write_wide(tmp_path, wide_frame())
     warehouse = isolated_state / "warehouse.duckdb"
     duckdb.connect(str(warehouse)).close()
-    holder = _hold(warehouse, 5)
+    holder = _hold(warehouse)  # held until the ingest has given up
     try:
-        t0 = time.monotonic()
         p = _ingest("--site", site, str(f), "--wait", "0.5")
         out, err = p.communicate(timeout=60)
-        waited = time.monotonic() - t0
     finally:
         holder.kill()
         holder.wait()
     lines = err.strip().splitlines()
-    assert p.returncode == 2 and "Traceback" not in err and waited < 4.5
+    assert p.returncode == 2 and "Traceback" not in err
     assert lines[0] == f"waiting for the warehouse {warehouse} (in use (PID {holder.pid}))..."
     assert lines[1] == (
         f"thermopilot ingest: error: {warehouse}: in use by another process (PID {holder.pid}); "
