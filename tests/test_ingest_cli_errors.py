@@ -79,7 +79,7 @@ CASES = [
     (
         lambda t: ["fit", "--site", LINK_SITE, "--data", _clean_parquet_of_test_wide(t), *DAYS],
         "fit",
-        "{t}/clean.parquet: {t}/clean.parquet: a clean table of site 'test-wide', but the site "
+        "{t}/clean.parquet: a clean table of site 'test-wide', but the site "
         f"file {LINK_SITE} is for 'link-office': ingest this site's raw exports instead",
     ),
     (
@@ -92,7 +92,7 @@ CASES = [
             *DAYS,
         ],
         "fit",
-        "{t}/trend.csv: {t}/trend.csv, line 2: no value of time column 'Time' is a timestamp "
+        "{t}/trend.csv, line 2: no value of time column 'Time' is a timestamp "
         "(first: '1717372800'; expected format '%m/%d/%Y %H:%M')",
     ),
 ]
