@@ -1,5 +1,8 @@
 """`thermopilot site simulate --days N [--weather NAME] [--regime-change DATE] --out DIR`:
-run the EnergyPlus virtual site under the baseline and write its BMS trend exports."""
+run the EnergyPlus virtual site under the baseline and write its BMS trend exports.
+
+`--fleet N` writes N different buildings instead (`pipeline.virtual_site.fleet`): each into
+DIR/<site-name>/, with its site file in DIR/sites/<site-name>.toml and DIR/fleet.json."""
 
 from __future__ import annotations
 
@@ -68,6 +71,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--no-excitation", action="store_true", help="the plain baseline, no perturbations"
     )
+    p.add_argument(
+        "--fleet",
+        type=int,
+        metavar="N",
+        help="simulate N different buildings (climate, floor area, gains, seed) into "
+        "DIR/<site-name>/ with a site file each in DIR/sites/ (--weather does not apply; "
+        "--seed draws the fleet)",
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the report as JSON here")
     p.add_argument("--truth", type=Path, metavar="PATH", help="also write the ground truth parquet")
     p.set_defaults(func=run)
@@ -82,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.days < 1:
         raise UsageError(f"--days must be at least 1, got {args.days}")
+    if args.fleet is not None:
+        return run_fleet(args)
     try:
         resolve(args.weather)
     except ValueError as e:
@@ -115,6 +128,57 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         payload = {**result.report, "files": [str(f) for f in result.files], "rows": result.rows}
+        args.json.write_text(json.dumps(payload, indent=2), encoding="utf-8")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def run_fleet(args: argparse.Namespace) -> int:
+    from pipeline.cli import UsageError
+    from pipeline.virtual_site.engine import EnergyPlusError
+    from pipeline.virtual_site.fleet import fleet_specs, write_fleet
+
+    if args.fleet < 1:
+        raise UsageError(f"--fleet must be at least 1, got {args.fleet}")
+    if args.weather != "dulles":
+        raise UsageError("--weather does not apply with --fleet (each site has its own climate)")
+    if args.truth is not None:
+        raise UsageError("--truth does not apply with --fleet (ground truth goes to DIR/truth/)")
+    if args.economizer or args.no_excitation:
+        raise UsageError("--economizer and --no-excitation do not apply with --fleet")
+    specs = fleet_specs(args.fleet, seed=args.seed, regime_change=args.regime_change)
+    try:
+        result = write_fleet(
+            args.fleet, args.days, args.out, start=args.start, specs=specs, truth=True
+        )
+    except EnergyPlusError as e:
+        raise UsageError(str(e).splitlines()[0] + " (see the EnergyPlus error file)") from e
+    for m in result.sites:
+        b, rep = m.spec.building, m.report
+        print(
+            f"{m.spec.name}: {m.spec.weather} ({m.spec.timezone}), {b.floor_area_m2:.0f} m2, "
+            f"up to {b.max_people} people, {args.days} days in {m.seconds:.1f} s: "
+            f"{m.rows} rows in {len(m.files)} file(s) in {m.trend_dir}; "
+            f"coil {rep['coil_energy_kwh']} kWh, violation {rep['comfort_violation_ch_per_day']} "
+            "degC*h/day"
+        )
+        print(f"  site file {m.site_file}")
+    print(f"wrote {result.manifest}; {len(result.sites)} sites in {result.seconds:.1f} s")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "sites": [
+                {
+                    **m.spec.to_json(),
+                    "site_file": str(m.site_file),
+                    "files": [str(f) for f in m.files],
+                    "rows": m.rows,
+                    "report": m.report,
+                }
+                for m in result.sites
+            ],
+            "seconds": result.seconds,
+        }
         args.json.write_text(json.dumps(payload, indent=2), encoding="utf-8")
         print(f"wrote {args.json}")
     return 0

@@ -19,7 +19,7 @@ from types import TracebackType
 
 from pipeline.constants import STEPS_PER_HOUR
 from pipeline.virtual_site.eplus_api import KIND_RUN_PERIOD_WEATHER, idd_path, load_api
-from pipeline.virtual_site.model_file import render_idf
+from pipeline.virtual_site.model_file import Building, render_idf
 from pipeline.virtual_site.weather import WeatherFile
 
 _READ_TIMEOUT_S = 600.0  # a step takes milliseconds; this only guards against a hung engine
@@ -86,7 +86,8 @@ _STOP = object()
 
 
 class ZoneEngine:
-    """One EnergyPlus run of the office model over `days` days from `start`, stepped by hand.
+    """One EnergyPlus run of the office model over `days` days from `start`, stepped by hand
+    (`building`: size, orientation and design gains; None is the reference office).
 
     Use as a context manager, or call close(); reset() starts (or restarts) the run.
     """
@@ -99,12 +100,17 @@ class ZoneEngine:
         workdir: Path | None = None,
         warmup_days: tuple[int, int] = (1, 3),
         keep_files: bool = False,
+        building: Building | None = None,
     ) -> None:
         self.weather = weather
         self.start = start
         self.days = days
         self.n_steps = days * 24 * STEPS_PER_HOUR
-        self._idf = render_idf(start, days, weather.timezone, warmup_days)
+        self.building = building or Building()
+        if building is None:  # the reference office, rendered exactly as before
+            self._idf = render_idf(start, days, weather.timezone, warmup_days)
+        else:
+            self._idf = render_idf(start, days, weather.timezone, warmup_days, building=building)
         self._workdir_arg = workdir
         self._keep_files = keep_files or workdir is not None
         self._api = load_api()

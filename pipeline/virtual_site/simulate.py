@@ -20,6 +20,7 @@ from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side, 
 from pipeline.hvac.baseline import (
     BaselineSettings,
     Excitation,
+    ExcitationSettings,
     Guideline36Baseline,
 )
 from pipeline.hvac.comfort import comfort_bounds, is_occupied, local_hour
@@ -27,6 +28,7 @@ from pipeline.paths import PROJECT_ROOT
 from pipeline.site.config import Actuators, Comfort, SiteConfig, load_site
 from pipeline.virtual_site.engine import ZoneEngine, ZoneInputs
 from pipeline.virtual_site.gains import GainsConfig, OfficeGains
+from pipeline.virtual_site.model_file import Building
 from pipeline.virtual_site.report import site_report
 from pipeline.virtual_site.trendlog import TrendLogSettings, write_trend_logs
 from pipeline.virtual_site.weather import WeatherFile, resolve
@@ -101,18 +103,21 @@ def run_closed_loop(
     comfort: Comfort | None = None,
     limits: Actuators | None = None,
     warmup_days: tuple[int, int] = (1, 3),
+    building: Building | None = None,
 ) -> pd.DataFrame:
     """Step the site for `days` days under `controller`; one row per 15-minute step.
 
     Row k holds the state at the start of step k (zone temperature etc.), the action held
     during the step, and the air side it produced; `zone_temp_next_c` is the state after.
+    `building` None is the reference office (80 m2); a fleet site passes its own
+    (`fleet.FleetSite.building`).
     """
     w = weather if isinstance(weather, WeatherFile) else resolve(weather)
     gains = gains or OfficeGains(GainsConfig())
     comfort = comfort or Comfort()
     limits = limits or default_limits()
     rows: list[dict[str, Any]] = []
-    with ZoneEngine(w, start, days, warmup_days=warmup_days) as engine:
+    with ZoneEngine(w, start, days, warmup_days=warmup_days, building=building) as engine:
         utc, local = step_times(start, engine.n_steps, w)
         readings = engine.reset()
         for k in range(engine.n_steps):
@@ -193,16 +198,24 @@ def simulate_site(
     start: dt.date = DEFAULT_START,
     trend_settings: TrendLogSettings | None = None,
     truth_path: str | Path | None = None,
+    site: SiteConfig | None = None,
+    building: Building | None = None,
+    gains: GainsConfig | None = None,
+    excitation_settings: ExcitationSettings | None = None,
 ) -> SimulationResult:
     """Run the baseline (+ excitation) for `days` days and write BMS trend logs to `out_dir`.
 
     Returns the ground truth, the files written, and the operating report
     (comfort_violation_ch_per_day, coil_energy_kwh, peak_coil_load_kw, per month, ...).
+    `site`, `building`, `gains` and `excitation_settings` default to the virtual office (sites/virtual_office.toml,
+    80 m2, up to 5 people); a fleet site (`fleet.py`) passes its own. `regime_change`
+    overrides the date in `gains`.
     """
     if days < 1:
         raise ValueError(f"days must be >= 1, got {days}")
     w = resolve(weather)
-    site = virtual_site()
+    site = site or virtual_site()
+    gains_config = replace(gains or GainsConfig(), regime_change=regime_change)
     limits, comfort = site.actuators, site.comfort
     controller = Guideline36Baseline(
         BaselineSettings(comfort=comfort, limits=limits, economizer=economizer)
@@ -213,10 +226,11 @@ def simulate_site(
         start=start,
         days=days,
         weather=w,
-        gains=OfficeGains(GainsConfig(regime_change=regime_change), seed=seed),
-        excitation=Excitation(seed=seed + 1) if excitation else None,
+        gains=OfficeGains(gains_config, seed=seed),
+        excitation=Excitation(excitation_settings, seed=seed + 1) if excitation else None,
         comfort=comfort,
         limits=limits,
+        building=building,
     )
     t1 = time.perf_counter()
     settings = _trend_settings(trend_settings, seed, w, site)
