@@ -6,15 +6,16 @@ from pipeline.defs import (
     control,
     deploy,
     drift,
+    fleet,
     ingest,
     jobs,
     model,
+    partitions,
     sql_assets,
     study,
     virtual_site,
 )
 from pipeline.defs.resources import resources
-from pipeline.defs.site_resource import SiteResource
 
 
 @dg.definitions
@@ -35,10 +36,17 @@ def defs() -> dg.Definitions:
             control.controller_evaluation,
             deploy.deployable_controller,
             drift.model_residuals,
+            fleet.fleet_summary,
         ],
         asset_checks=[*ingest.CLEAN_CHECKS, *model.MODEL_CHECKS, *control.CONTROL_CHECKS],
-        jobs=[jobs.demo_job, drift.retrain_job, drift.ingest_job],
-        sensors=[drift.residual_drift_sensor, drift.landing_sensor],
-        schedules=[drift.weekly_retrain(SiteResource().load().site.timezone)],
+        jobs=[
+            jobs.demo_job,
+            drift.retrain_job,
+            drift.ingest_job,
+            fleet.fleet_job,
+            fleet.fleet_summary_job,
+        ],
+        sensors=[drift.residual_drift_sensor, drift.landing_sensor, partitions.site_files_sensor],
+        schedules=[drift.weekly_retrain],
         resources=resources(),
     )

@@ -15,8 +15,16 @@ def state_dir() -> Path:
     return root
 
 
-def warehouse_path() -> Path:
-    return Path(os.environ.get("THERMOPILOT_DUCKDB", state_dir() / "warehouse.duckdb"))
+def warehouse_path(site_name: str | None = None) -> Path:
+    """The site's own DuckDB file (state/warehouse/<site>.duckdb), so sites run side by side:
+    DuckDB allows one writer per file. THERMOPILOT_DUCKDB pins one file for every site."""
+    if "THERMOPILOT_DUCKDB" in os.environ:
+        return Path(os.environ["THERMOPILOT_DUCKDB"])
+    if site_name is None:
+        return state_dir() / "warehouse.duckdb"
+    p = state_dir() / "warehouse"
+    p.mkdir(parents=True, exist_ok=True)
+    return p / f"{site_name}.duckdb"
 
 
 def landing_dir() -> Path:

@@ -9,13 +9,14 @@ from pathlib import Path
 
 import dagster as dg
 import pandas as pd
-from dagster_duckdb import DuckDBResource
 
 from pipeline.definitions import defs as load_defs
 from pipeline.defs import ingest as ingest_defs
 from pipeline.defs import sql_assets
 from pipeline.defs.io_manager import JsonIOManager
+from pipeline.defs.resources import WarehouseResource
 from pipeline.defs.site_resource import SiteResource
+from tests.dagster_sites import instance_with_sites
 from tests.trend_files import wide_frame, wide_site, write_wide
 
 SNAPSHOT = Path(__file__).parent / "snapshots" / "asset_graph.json"
@@ -33,6 +34,7 @@ def _graph() -> dict[str, dict]:
             "group": node.group_name,
             "deps": sorted(p.to_user_string() for p in node.parent_keys),
             "checks": sorted(c.name for c in node.check_keys),
+            "partitions": getattr(node.partitions_def, "name", None),
         }
     # jobs, sensors and schedules are wiring too (names are partition-ready: no site inside)
     out["__jobs__"] = {"names": sorted(j.name for j in d.jobs or [])}  # type: ignore[union-attr]
@@ -74,10 +76,12 @@ def test_ingest_group_materialises(tmp_path: Path, isolated_state: Path) -> None
     result = dg.materialize(
         [*assets, *ingest_defs.CLEAN_CHECKS],
         resources={
-            "duckdb": DuckDBResource(database=str(isolated_state / "wh.duckdb")),
+            "duckdb": WarehouseResource(database=str(isolated_state / "wh.duckdb")),
             "site": SiteResource(site_file=str(site_file)),
             "io_manager": JsonIOManager(),
         },
+        instance=instance_with_sites("test-wide"),
+        partition_key="test-wide",
     )
     assert result.success
     mats = {m.asset_key.to_user_string(): m for m in result.get_asset_materialization_events()}

@@ -16,6 +16,9 @@ from pipeline.definitions import defs as load_defs
 from pipeline.defs import model as model_defs
 from pipeline.defs.resources import resources
 from pipeline.paths import PROJECT_ROOT
+from tests.dagster_sites import instance_with_sites
+
+SITE = "virtual-office"  # the partition of sites/virtual_office.toml
 
 # control and deploy at test size: a few hundred transitions, one day of closed loop
 SMALL_CONTROL = {
@@ -60,8 +63,10 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
             },
         }
     }
-    instance = dg.DagsterInstance.ephemeral()
-    result = job.execute_in_process(run_config=run_config, instance=instance, raise_on_error=False)
+    instance = instance_with_sites(SITE)
+    result = job.execute_in_process(
+        run_config=run_config, instance=instance, partition_key=SITE, raise_on_error=False
+    )
     mats = {
         m.asset_key.to_user_string(): m.materialization.metadata
         for m in result.get_asset_materialization_events()
@@ -89,7 +94,7 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
     assert checks["mae_under_threshold"] == gate and result.success == gate
     # MLflow: the run has per-epoch losses and the consistency numbers; a version is registered
     registered = json.loads(
-        (isolated_state / "assets" / "pimodnn_model" / "__all__.json").read_text()
+        (isolated_state / "assets" / "pimodnn_model" / f"{SITE}.json").read_text()
     )["value"]
     mlflow.set_tracking_uri(f"sqlite:///{isolated_state / 'mlflow' / 'mlflow.db'}")
     client = mlflow.MlflowClient()
@@ -116,17 +121,18 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
         instance=instance,
         resources=resources(),
         selection=[model_defs.consistency_report],
+        partition_key=SITE,
         raise_on_error=False,
     )
     md = {
         m.asset_key.to_user_string(): m.materialization.metadata
         for m in again.get_asset_materialization_events()
     }["consistency_report"]
-    spans = json.loads((isolated_state / "assets" / "regime_windows" / "__all__.json").read_text())
+    spans = json.loads((isolated_state / "assets" / "regime_windows" / f"{SITE}.json").read_text())
     assert md["n_test_windows"].value == spans["value"]["windows"]["test"]
     assert md["mae_c"].value == report["mae_c"].value  # same model, same spans, same data
     stored = json.loads(
-        (isolated_state / "assets" / "consistency_report" / "__all__.json").read_text()
+        (isolated_state / "assets" / "consistency_report" / f"{SITE}.json").read_text()
     )
     assert stored["value"]["model_version"] == registered["version"]
 
@@ -163,16 +169,17 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
     with dg.instance_for_test() as instance:
         result = dg.materialize(
             [*defs.assets, *defs.asset_checks],  # type: ignore[misc]
-            instance=instance,
+            instance=instance_with_sites(SITE, instance=instance),
             resources=res,
             run_config=run_config,
             selection=selection,
+            partition_key=SITE,
         )
         assert result.success
     io = JsonIOManager()
-    agent = io.value(dg.AssetKey("sac_agent"))
+    agent = io.value(dg.AssetKey("sac_agent"), SITE)
     assert Path(agent.path).is_file() and agent.curve and agent.term_scales["baseline"]["bonus"] > 0
-    ev = io.value(dg.AssetKey("controller_evaluation"))
+    ev = io.value(dg.AssetKey("controller_evaluation"), SITE)
     contract = {
         "days",
         "dates",
@@ -193,9 +200,9 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
         "per_day",
     }
     assert contract <= set(ev) and ev["days"] == 1 and len(ev["per_day"]) == 1
-    spans = io.value(dg.AssetKey("regime_windows")).spans
+    spans = io.value(dg.AssetKey("regime_windows"), SITE).spans
     assert ev["dates"][0] >= str(spans.val.stop_ts.tz_convert("America/New_York").date())
-    dep = io.value(dg.AssetKey("deployable_controller"))
+    dep = io.value(dg.AssetKey("deployable_controller"), SITE)
     assert (Path(dep["bundle"]) / "policy.onnx").is_file() and dep["aliases"]["candidate"] == dep[
         "version"
     ]

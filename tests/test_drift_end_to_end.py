@@ -6,6 +6,7 @@ retrained on the new regime must predict it again."""
 from __future__ import annotations
 
 import datetime as dt
+import json
 import re
 import shutil
 from pathlib import Path
@@ -14,16 +15,16 @@ import dagster as dg
 import duckdb
 import pandas as pd
 import pytest
-from dagster_duckdb import DuckDBResource
 
 from pipeline.defs import drift as drift_defs
 from pipeline.defs import ingest as ingest_defs
 from pipeline.defs import model as model_defs
 from pipeline.defs import sql_assets
 from pipeline.defs.io_manager import JsonIOManager
-from pipeline.defs.resources import MlflowResource
+from pipeline.defs.resources import MlflowResource, WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.paths import PROJECT_ROOT
+from tests.dagster_sites import instance_with_sites
 
 CHANGE = dt.date(2025, 7, 1)
 
@@ -39,6 +40,8 @@ def _site_without_regimes(tmp: Path) -> Path:
     return path
 
 
+SITE = "virtual-office"
+
 ASSETS = [
     ingest_defs.raw_trends,
     *sql_assets.sql_model_assets(),
@@ -52,10 +55,11 @@ ASSETS = [
 def _materialize(instance, resources, run_config=None, selection=None) -> dg.ExecuteInProcessResult:
     return dg.materialize(
         ASSETS,
-        instance=instance,
+        instance=instance_with_sites(SITE, instance=instance),
         resources=resources,
         run_config=run_config or {},
         selection=selection,
+        partition_key=SITE,
     )
 
 
@@ -72,7 +76,7 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
     landing = isolated_state / "landing" / "virtual-office"
     landing.mkdir(parents=True)
     resources = {
-        "duckdb": DuckDBResource(database=str(isolated_state / "warehouse.duckdb")),
+        "duckdb": WarehouseResource(database=str(isolated_state / "warehouse.duckdb")),
         "site": SiteResource(site_file=str(site_file)),
         "mlflow": MlflowResource(),
         "io_manager": JsonIOManager(),
@@ -88,6 +92,7 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
         shutil.copy(june, landing / june.name)
         assert _materialize(instance, resources, first).success
         before = drift_defs.residual_drift_sensor(dg.build_sensor_context(instance=instance))
+        assert set(json.loads(before.cursor)) == {SITE}  # one cursor entry per site
         assert not before.run_requests, before.skip_reason
 
         # July arrives: heat lamps replace people; the old model's residuals grow
@@ -98,7 +103,7 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
         tick = drift_defs.residual_drift_sensor(
             dg.build_sensor_context(cursor=before.cursor, instance=instance)
         )
-        daily = JsonIOManager().value(dg.AssetKey("model_residuals"))["daily"]
+        daily = JsonIOManager().value(dg.AssetKey("model_residuals"), SITE)["daily"]
         assert len(tick.run_requests) == 1 and len(tick.asset_events) == 1, (
             tick.skip_reason,
             daily,
@@ -125,5 +130,5 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
     assert len(rows) == 1 and rows[0][2] == "drift_sensor"
     recorded = pd.Timestamp(rows[0][1]).tz_convert("America/New_York").date()
     assert abs((recorded - CHANGE).days) <= 2
-    after = JsonIOManager().value(dg.AssetKey("model_residuals"))
+    after = JsonIOManager().value(dg.AssetKey("model_residuals"), SITE)
     assert after["daily"] and after["last_ratio"] < after["threshold_ratio"]

@@ -4,13 +4,21 @@ never again on re-evaluation or restart with the same cursor."""
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 from typing import Any
 
 import dagster as dg
 import pytest
 
-from pipeline.defs.drift import drift_tick, residual_drift_sensor, retrain_run_config
+from pipeline.defs.drift import (
+    drift_tick,
+    landing_sensor,
+    residual_drift_sensor,
+    retrain_run_config,
+    weekly_due,
+)
+from pipeline.defs.partitions import register_sites
 
 BASE = {"site": "virtual-office", "threshold_ratio": 2.0, "days_required": 3, "min_regime_days": 10}
 
@@ -23,13 +31,24 @@ def residuals(streak: int, boundary: str = "", since: float = 0.0) -> dict[str, 
     }
 
 
-def _report(instance: dg.DagsterInstance, md: dict[str, Any]) -> None:
-    instance.report_runless_asset_event(dg.AssetMaterialization("model_residuals", metadata=md))
+SITE = "virtual-office"
+
+
+def _report(instance: dg.DagsterInstance, md: dict[str, Any], site: str = SITE) -> None:
+    register_sites(instance, [site])
+    instance.report_runless_asset_event(
+        dg.AssetMaterialization("model_residuals", partition=site, metadata=md | {"site": site})
+    )
 
 
 def _tick(instance: dg.DagsterInstance, cursor: str | None) -> dg.SensorResult:
+    register_sites(instance, [SITE])
     ctx = dg.build_sensor_context(cursor=cursor, instance=instance)
     return residual_drift_sensor(ctx)
+
+
+def _one_site(cursor: dict[str, Any] | None) -> str | None:
+    return json.dumps({SITE: cursor}) if cursor is not None else None
 
 
 CASES = [
@@ -48,14 +67,14 @@ def test_sensor_cases(md, cursor, n_req, n_obs, skip) -> None:
     with dg.instance_for_test() as instance:
         if md is not None:
             _report(instance, md)
-        result = _tick(instance, json.dumps(cursor) if cursor is not None else None)
+        result = _tick(instance, _one_site(cursor))
         assert len(result.run_requests or []) == n_req
         assert len(result.asset_events or []) == n_obs
         if skip:
             assert skip in str(result.skip_reason)
         if n_req:
             req = result.run_requests[0]
-            assert req.run_key == "virtual-office:2025-07-01"
+            assert req.run_key == "virtual-office:2025-07-01" and req.partition_key == SITE
             cfg = req.run_config["ops"]["regime_windows"]["config"]
             assert cfg["record_boundary"] == "2025-07-01" and cfg["regime"] == "drift_2025-07-01"
 
@@ -83,3 +102,48 @@ def test_retrain_config_trains_on_the_new_regime_only() -> None:
     cfg = retrain_run_config("2025-07-01", 20.0)["ops"]["regime_windows"]["config"]
     assert cfg["train_days"] + cfg["val_days"] + cfg["test_days"] <= 19
     assert min(cfg["val_days"], cfg["test_days"]) >= 3 and cfg["train_days"] >= 3
+
+
+def test_each_site_drifts_on_its_own_and_keeps_its_own_cursor_entry() -> None:
+    with dg.instance_for_test() as instance:
+        _report(instance, residuals(12, "2025-07-01", 12.0), site="site-a")
+        _report(instance, residuals(1, "2025-07-03", 1.0), site="site-b")
+        first = _tick(instance, None)
+        assert [(r.partition_key, r.run_key) for r in first.run_requests] == [
+            ("site-a", "site-a:2025-07-01")
+        ]
+        cursors = json.loads(first.cursor)
+        assert cursors["site-a"]["requested"] == ["2025-07-01"]
+        assert cursors["site-b"]["requested"] == [] and SITE in cursors  # no residuals yet
+        # site b drifts later: a run for b only, a's entry unchanged
+        _report(instance, residuals(12, "2025-07-03", 12.0), site="site-b")
+        second = _tick(instance, first.cursor)
+        assert [r.partition_key for r in second.run_requests] == ["site-b"]
+        assert json.loads(second.cursor)["site-a"] == cursors["site-a"]
+
+
+def test_landing_sensor_requests_an_ingest_of_the_changed_site_only(isolated_state) -> None:
+    with dg.instance_for_test() as instance:
+        register_sites(instance, ["site-a", "site-b"])
+        (isolated_state / "landing" / "site-a").mkdir(parents=True)
+        (isolated_state / "landing" / "site-a" / "t.csv").write_text("x\n1\n")
+        first = landing_sensor(dg.build_sensor_context(instance=instance))
+        assert [r.partition_key for r in first.run_requests] == ["site-a"]
+        quiet = landing_sensor(dg.build_sensor_context(cursor=first.cursor, instance=instance))
+        assert not quiet.run_requests
+        (isolated_state / "landing" / "site-b" / "u.csv").write_text("y\n2\n")
+        later = landing_sensor(dg.build_sensor_context(cursor=first.cursor, instance=instance))
+        assert [r.partition_key for r in later.run_requests] == ["site-b"]
+
+
+def test_the_weekly_retrain_is_due_at_each_sites_own_monday_three_am() -> None:
+    sites = {"ny": "America/New_York", "berlin": "Europe/Berlin", "tokyo": "Asia/Tokyo"}
+    # Monday 2026-12-14 03:00 in New York is 08:00 UTC (EST, UTC-5)
+    assert weekly_due(sites, dt.datetime(2026, 12, 14, 8, tzinfo=dt.UTC)) == {"ny": "2026-12-14"}
+    assert weekly_due(sites, dt.datetime(2026, 12, 14, 2, tzinfo=dt.UTC)) == {
+        "berlin": "2026-12-14"
+    }
+    assert weekly_due(sites, dt.datetime(2026, 12, 13, 18, tzinfo=dt.UTC)) == {
+        "tokyo": "2026-12-14"
+    }
+    assert weekly_due(sites, dt.datetime(2026, 12, 14, 9, tzinfo=dt.UTC)) == {}

@@ -58,7 +58,8 @@ def test_two_concurrent_ingests_both_land(tmp_path: Path, isolated_state: Path) 
     site = str(wide_site(tmp_path))
     a = write_wide(tmp_path, wide_frame("2024-06-03", periods=96 * 7), name="week1.csv")
     b = write_wide(tmp_path, wide_frame("2024-06-10", periods=96 * 7), name="week2.csv")
-    warehouse = isolated_state / "warehouse.duckdb"
+    warehouse = isolated_state / "warehouse" / "test-wide.duckdb"  # the site's own file
+    warehouse.parent.mkdir()
     duckdb.connect(str(warehouse)).close()
     holder = _hold(warehouse)  # both start while the warehouse is taken
     procs = [
@@ -81,7 +82,8 @@ def test_two_concurrent_ingests_both_land(tmp_path: Path, isolated_state: Path) 
 def test_a_wait_that_runs_out_is_one_line(tmp_path: Path, isolated_state: Path) -> None:
     site = str(wide_site(tmp_path))
     f = write_wide(tmp_path, wide_frame())
-    warehouse = isolated_state / "warehouse.duckdb"
+    warehouse = isolated_state / "warehouse" / "test-wide.duckdb"  # the site's own file
+    warehouse.parent.mkdir()
     duckdb.connect(str(warehouse)).close()
     holder = _hold(warehouse)  # held until the ingest has given up
     try:

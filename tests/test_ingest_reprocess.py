@@ -11,6 +11,7 @@ import pytest
 
 from pipeline.site.config import load_site
 from pipeline.trends import ingest
+from tests.dagster_sites import instance_with_sites
 from tests.trend_files import WIDE_SITE, run_cli, wide_frame, with_points, write_site, write_wide
 
 BASE = WIDE_SITE.format(zone_unit="degF", extra_trends="")
@@ -130,9 +131,9 @@ def test_a_warehouse_of_the_earlier_layout_is_migrated_by_rederiving(tmp_path: P
 
 def test_the_dagster_asset_reprocesses_on_request(tmp_path: Path, isolated_state: Path) -> None:
     import dagster as dg
-    from dagster_duckdb import DuckDBResource
 
     from pipeline.defs import ingest as ingest_defs
+    from pipeline.defs.resources import WarehouseResource
     from pipeline.defs.site_resource import SiteResource
 
     site_file = write_site(tmp_path, BASE)
@@ -140,13 +141,21 @@ def test_the_dagster_asset_reprocesses_on_request(tmp_path: Path, isolated_state
     landing.mkdir(parents=True)
     write_wide(landing, wide_frame())
     resources = {
-        "duckdb": DuckDBResource(database=str(isolated_state / "wh.duckdb")),
+        "duckdb": WarehouseResource(database=str(isolated_state / "wh.duckdb")),
         "site": SiteResource(site_file=str(site_file)),
     }
 
+    instance = instance_with_sites("test-wide")
+
     def materialize(reprocess: bool) -> dict:
         config = {"ops": {"raw_trends": {"config": {"reprocess": reprocess}}}}
-        result = dg.materialize([ingest_defs.raw_trends], resources=resources, run_config=config)
+        result = dg.materialize(
+            [ingest_defs.raw_trends],
+            resources=resources,
+            run_config=config,
+            instance=instance,
+            partition_key="test-wide",
+        )
         (mat,) = [
             m
             for m in result.get_asset_materialization_events()

@@ -124,15 +124,18 @@ def _print(s: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.cli.state_runs import instance
+    from pipeline.cli.state_runs import default_site, instance
     from pipeline.definitions import defs as load_defs
     from pipeline.defs.io_manager import JsonIOManager
+    from pipeline.defs.partitions import register_sites
 
     t0 = time.perf_counter()
     defs = load_defs()
     inst = instance()
+    site = default_site()
+    register_sites(inst, [site])
     result = defs.resolve_job_def("demo_job").execute_in_process(
-        instance=inst, raise_on_error=False
+        instance=inst, partition_key=site, raise_on_error=False
     )
     io = JsonIOManager()
     names = ("consistency_report", "controller_evaluation", "deployable_controller")
@@ -140,12 +143,13 @@ def run(args: argparse.Namespace) -> int:
     for n in names:
         import dagster as dg
 
-        if io.has(dg.AssetKey(n)):
-            v = io.value(dg.AssetKey(n))
+        if io.has(dg.AssetKey(n), site):
+            v = io.value(dg.AssetKey(n), site)
             values[n] = v if isinstance(v, dict) else v.to_dict()
     s = summary(
         values, step_seconds(inst, result.run_id), _cached_steps(result), time.perf_counter() - t0
     )
+    s["site"] = site
     s["success"] = bool(result.success)
     _print(s)
     if args.json:

@@ -25,7 +25,9 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON here")
     p.add_argument(
-        "--warehouse", type=Path, help="DuckDB file (default: the project's state folder)"
+        "--warehouse",
+        type=Path,
+        help="DuckDB file (default: the site's own, state/warehouse/SITE.duckdb)",
     )
     p.add_argument("--out", type=Path, help="clean parquet path (default: state/clean/SITE/)")
     p.add_argument(
@@ -45,12 +47,13 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pipeline.cli import UsageError
+    from pipeline.paths import warehouse_path
     from pipeline.site.config import load_site
     from pipeline.trends import ingest
 
     site = load_site(args.site)
     try:
-        con = ingest.connect(args.warehouse, wait_s=args.wait)
+        con = ingest.connect(args.warehouse or warehouse_path(site.site.name), wait_s=args.wait)
     except ingest.WarehouseBusy as e:  # another writer kept it longer than we would wait
         raise UsageError(str(e)) from e
     with con:

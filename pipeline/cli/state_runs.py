@@ -28,13 +28,30 @@ def instance() -> Any:
     return dg.DagsterInstance.get()
 
 
-def missing_selection(defs: Any, inst: Any, target: str) -> Any:
-    """`target`, plus every upstream asset never materialised and what lies between them."""
+def default_site() -> str:
+    """The site (partition) a command works on: THERMOPILOT_SITE's, else the virtual office."""
+    from pipeline.defs.site_resource import SiteResource
+
+    return SiteResource().default_site()
+
+
+def materialised(inst: Any, key: Any, site: str) -> bool:
+    import dagster as dg
+
+    records = inst.fetch_materializations(
+        dg.AssetRecordsFilter(asset_key=key, asset_partitions=[site]), limit=1
+    ).records
+    return bool(records)
+
+
+def missing_selection(defs: Any, inst: Any, target: str, site: str) -> Any:
+    """`target`, plus every upstream asset never materialised for `site` and what lies
+    between them."""
     import dagster as dg
 
     graph = defs.resolve_asset_graph()
     up = dg.AssetSelection.assets(target).upstream().resolve(graph)
-    missing = [k for k in up if inst.get_latest_materialization_event(k) is None]
+    missing = [k for k in up if not materialised(inst, k, site)]
     sel: Any = dg.AssetSelection.assets(target)
     if missing:
         between = (
@@ -45,17 +62,20 @@ def missing_selection(defs: Any, inst: Any, target: str) -> Any:
     return sel
 
 
-def materialize(target: str, run_config: dict[str, Any]) -> dict[str, Any]:
-    """Materialise `target` (and what it misses); return the values handed on, by asset, and
-    the checks evaluated."""
+def materialize(target: str, run_config: dict[str, Any], site: str | None = None) -> dict[str, Any]:
+    """Materialise `target` (and what it misses) for `site` (default: default_site()); return
+    the values handed on, by asset, and the checks evaluated."""
     import dagster as dg
 
     from pipeline.definitions import defs as load_defs
     from pipeline.defs.io_manager import JsonIOManager
+    from pipeline.defs.partitions import register_sites
 
+    site = site or default_site()
     defs = load_defs()
     inst = instance()
-    sel = missing_selection(defs, inst, target)
+    register_sites(inst, [site])
+    sel = missing_selection(defs, inst, target, site)
     keys = sel.resolve(defs.resolve_asset_graph())
     ops = {name: v for name, v in run_config.items() if dg.AssetKey(name) in keys}
     result = dg.materialize(
@@ -64,13 +84,14 @@ def materialize(target: str, run_config: dict[str, Any]) -> dict[str, Any]:
         instance=inst,
         resources=defs.resources,
         run_config={"ops": ops},
+        partition_key=site,
         raise_on_error=False,
     )
     failed = [str(e.step_key) for e in result.all_events if e.is_step_failure]
     if failed:
         raise RunFailed(f"the run failed at {', '.join(failed)} (see the log above)")
     io = JsonIOManager()
-    values = {k.to_user_string(): io.value(k) for k in keys if io.has(k)}
+    values = {k.to_user_string(): io.value(k, site) for k in keys if io.has(k, site)}
     checks = {c.check_name: bool(c.passed) for c in result.get_asset_check_evaluations()}
     return {"values": values, "checks": checks}
 

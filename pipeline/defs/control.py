@@ -8,6 +8,7 @@ import dagster as dg
 
 from pipeline import paths, plots
 from pipeline.control.refs import AgentRef, EnsembleRef
+from pipeline.defs.partitions import SITES
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
@@ -35,6 +36,7 @@ class EnsembleConfig(dg.Config):
 
 @dg.asset(
     group_name="control",
+    partitions_def=SITES,
     kinds={"pytorch"},
     description="The PI-ModNNs the agent trains in: the registered model plus seeds, each "
     "through the consistency gate (TRV 0, no wrong sign, MAE under the site's threshold). "
@@ -52,7 +54,7 @@ def pimodnn_ensemble(
 ) -> dg.Output[EnsembleRef]:
     from pipeline.control.build import build_ensemble, gate
 
-    cfg = site.load()
+    cfg = site.load(context.partition_key)
     why = gate(consistency_report, cfg.model.mae_threshold_c)
     if why and not config.allow_failed_model:
         raise dg.Failure(
@@ -133,6 +135,7 @@ def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: st
 
 @dg.asset(
     group_name="control",
+    partitions_def=SITES,
     kinds={"pytorch", "mlflow"},
     description="Soft Actor-Critic (stable-baselines3) trained inside the PI-ModNN ensemble: "
     "192-step episodes from local midnights of the train and validation spans, hybrid replay "
@@ -153,7 +156,7 @@ def sac_agent(
     ref = build_agent(
         _clean(clean_15min),
         regime_windows.spans,
-        site.load(),
+        site.load(context.partition_key),
         pimodnn_ensemble,
         cfg,
         _control_dir(regime_windows.site, "agents"),
@@ -200,6 +203,7 @@ class EvaluationConfig(dg.Config):
 
 @dg.asset(
     group_name="control",
+    partitions_def=SITES,
     kinds={"energyplus", "mlflow"},
     description="The agent and the Guideline-36 baseline (economizer off and on) in closed loop "
     "on the EnergyPlus virtual site over the same held-out test days: coil, fan and electric "
@@ -218,7 +222,7 @@ def controller_evaluation(
 ) -> dg.Output[dict[str, Any]]:
     from pipeline.control.evaluation import evaluate_state
 
-    cfg = site.load()
+    cfg = site.load(context.partition_key)
     out, md, cached = evaluate_state(
         _clean(clean_15min),
         regime_windows,
@@ -263,11 +267,13 @@ SCALARS = (
     "max_violation_ch_per_day) degC*h/day on the held-out days.",
 )
 def agent_keeps_comfort(
-    controller_evaluation: dict[str, Any], site: SiteResource
+    context: dg.AssetCheckExecutionContext,
+    controller_evaluation: dict[str, Any],
+    site: SiteResource,
 ) -> dg.AssetCheckResult:
     from pipeline.control.evaluation import comfort_limit
 
-    limit = comfort_limit(controller_evaluation, site.load())
+    limit = comfort_limit(controller_evaluation, site.load(context.partition_key))
     agent = controller_evaluation["agent_violation_ch_per_day"]
     return dg.AssetCheckResult(
         passed=bool(agent <= limit),

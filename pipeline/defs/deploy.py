@@ -10,6 +10,7 @@ import dagster as dg
 
 from pipeline import paths
 from pipeline.control.refs import AgentRef, EnsembleRef, config_key
+from pipeline.defs.partitions import SITES
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
@@ -128,6 +129,7 @@ def _register(
 
 @dg.asset(
     group_name="deploy",
+    partitions_def=SITES,
     kinds={"onnx", "mlflow"},
     description="The controller bundle a site controller runs without the training stack "
     "(ONNX policy + shield + model card + checksums) at state/deploy/<site>/current/, registered "
@@ -149,7 +151,7 @@ def deployable_controller(
 
     from pipeline.deploy.bundle import make_bundle
 
-    cfg = site.load()
+    cfg = site.load(context.partition_key)
     name = regime_windows.site
     min_saving = config.min_saving if config.min_saving is not None else cfg.deploy.min_saving
     key = config_key(sac_agent.key, controller_evaluation, consistency_report["mae_c"], min_saving)

@@ -7,15 +7,18 @@ The sensor reads only the metadata of model_residuals' latest materialisation (s
 re-evaluation or a restart never records or requests the same boundary twice.
 """
 
+import datetime as dt
 import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from zoneinfo import ZoneInfo
 
 import dagster as dg
 
 from pipeline import paths
+from pipeline.defs.partitions import SITES
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
 from pipeline.modnn.windows import RegimeWindows
@@ -24,6 +27,7 @@ from pipeline.trends.clean_table import CleanTable, CleanTableChanged
 
 @dg.asset(
     group_name="deploy",
+    partitions_def=SITES,
     kinds={"pytorch"},
     description="The production PI-ModNN's one-day-ahead residuals from each local midnight of "
     "the clean data after its training span: daily MAE, its ratio to the model's validation "
@@ -41,7 +45,7 @@ def model_residuals(
     from pipeline.deploy.drift import daily_mae, day_starts, residual_report
     from pipeline.modnn.io import load_bundle
 
-    cfg = site.load()
+    cfg = site.load(context.partition_key)
     try:
         clean = clean_15min.load()
     except CleanTableChanged as e:
@@ -165,9 +169,10 @@ def retrain_run_config(boundary: str, days_since: float) -> dict[str, Any]:
     }
 
 
-def _latest(context: dg.SensorEvaluationContext) -> tuple[int | None, dict[str, Any]]:
+def _latest(context: dg.SensorEvaluationContext, site: str) -> tuple[int | None, dict[str, Any]]:
     records = context.instance.fetch_materializations(
-        dg.AssetKey("model_residuals"), limit=1
+        dg.AssetRecordsFilter(asset_key=dg.AssetKey("model_residuals"), asset_partitions=[site]),
+        limit=1,
     ).records
     if not records:
         return None, {}
@@ -176,35 +181,51 @@ def _latest(context: dg.SensorEvaluationContext) -> tuple[int | None, dict[str, 
     return int(records[0].storage_id), md
 
 
+def site_cursors(text: str | None) -> dict[str, Any]:
+    """A sensor cursor holds one entry per site: `{"<site>": <that site's cursor>}`."""
+    return json.loads(text) if text else {}
+
+
 @dg.sensor(
     job=retrain_job, minimum_interval_seconds=60, default_status=dg.DefaultSensorStatus.RUNNING
 )
 def residual_drift_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
-    storage_id, md = _latest(context)
-    tick = drift_tick(json.loads(context.cursor) if context.cursor else {}, storage_id, md)
-    events = []
-    if tick.observe:
-        events.append(
-            dg.AssetObservation(
-                asset_key="model_residuals",
-                metadata={"suggested_boundary": tick.observe, "source": "residual_drift_sensor"},
+    """Each site on its own: its residuals, its cursor entry, a retrain run of its partition."""
+    cursors = site_cursors(context.cursor)
+    events: list[dg.AssetObservation] = []
+    requests: list[dg.RunRequest] = []
+    skips: list[str] = []
+    for site in context.instance.get_dynamic_partitions(SITES.name or "sites"):
+        storage_id, md = _latest(context, site)
+        tick = drift_tick(cursors.get(site, {}), storage_id, md)
+        cursors[site] = tick.cursor
+        if tick.observe:
+            events.append(
+                dg.AssetObservation(
+                    asset_key="model_residuals",
+                    partition=site,
+                    metadata={
+                        "suggested_boundary": tick.observe,
+                        "source": "residual_drift_sensor",
+                    },
+                )
             )
-        )
-    requests = []
-    if tick.request:
-        site = md.get("site", "site")
-        requests.append(
-            dg.RunRequest(
-                run_key=f"{site}:{tick.request}",
-                run_config=retrain_run_config(tick.request, float(md["days_since_boundary"])),
-                tags={"thermopilot/boundary": tick.request, "thermopilot/site": site},
+        if tick.request:
+            requests.append(
+                dg.RunRequest(
+                    run_key=f"{site}:{tick.request}",
+                    partition_key=site,
+                    run_config=retrain_run_config(tick.request, float(md["days_since_boundary"])),
+                    tags={"thermopilot/boundary": tick.request, "thermopilot/site": site},
+                )
             )
-        )
+        elif tick.skip:
+            skips.append(f"{site}: {tick.skip}")
     return dg.SensorResult(
         run_requests=requests,
         asset_events=events,
-        cursor=json.dumps(tick.cursor),
-        skip_reason=tick.skip if not requests else None,
+        cursor=json.dumps(cursors, sort_keys=True),
+        skip_reason=("; ".join(skips) or "no site partitions yet") if not requests else None,
     )
 
 
@@ -218,29 +239,69 @@ def landing_state(folder: Path) -> dict[str, list[Any]]:
 
 @dg.sensor(job=ingest_job, minimum_interval_seconds=60)
 def landing_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
-    site = SiteResource().load()
-    folder = paths.site_landing_dir(site.site.name)
-    now = landing_state(folder)
-    before = json.loads(context.cursor) if context.cursor else {}
-    if now == before:
-        return dg.SensorResult(skip_reason=f"no change in {folder}", cursor=json.dumps(now))
-    changed = sorted(k for k in now if before.get(k) != now[k])
-    digest = hashlib.sha256(json.dumps(now, sort_keys=True).encode()).hexdigest()[:16]
-    key = f"{site.site.name}:{digest}"
-    return dg.SensorResult(
-        run_requests=[
-            dg.RunRequest(run_key=key, tags={"thermopilot/changed": ",".join(changed)[:200]})
-        ],
-        cursor=json.dumps(now),
-    )
+    """New or changed files in a site's landing folder: an ingest run of that site only."""
+    cursors = site_cursors(context.cursor)
+    requests = []
+    for site in context.instance.get_dynamic_partitions(SITES.name or "sites"):
+        now = landing_state(paths.site_landing_dir(site))
+        before = cursors.get(site, {})
+        if now == before:
+            continue
+        changed = sorted(k for k in now if before.get(k) != now[k])
+        digest = hashlib.sha256(json.dumps(now, sort_keys=True).encode()).hexdigest()[:16]
+        requests.append(
+            dg.RunRequest(
+                run_key=f"{site}:{digest}",
+                partition_key=site,
+                tags={"thermopilot/changed": ",".join(changed)[:200], "thermopilot/site": site},
+            )
+        )
+        cursors[site] = now
+    cursor = json.dumps(cursors, sort_keys=True)
+    if not requests:
+        return dg.SensorResult(skip_reason="no change in any landing folder", cursor=cursor)
+    return dg.SensorResult(run_requests=requests, cursor=cursor)
 
 
-def weekly_retrain(timezone: str) -> dg.ScheduleDefinition:
-    return dg.ScheduleDefinition(
-        name="weekly_retrain",
-        job=retrain_job,
-        cron_schedule="0 3 * * 1",  # Monday 03:00, site time
-        execution_timezone=timezone,
-        default_status=dg.DefaultScheduleStatus.RUNNING,
-        description="Retrain weekly whatever the residuals say.",
-    )
+WEEKLY_LOCAL = (0, 3)  # Monday 03:00, each site's own wall clock
+
+
+def weekly_due(sites: dict[str, str], now_utc: dt.datetime) -> dict[str, str]:
+    """Sites whose local time is within the weekly hour now -> their local date (the run key):
+    one schedule, evaluated hourly in UTC, serves sites in every time zone."""
+    due = {}
+    for site, tz in sites.items():
+        local = now_utc.astimezone(ZoneInfo(tz))
+        if (local.weekday(), local.hour) == WEEKLY_LOCAL:
+            due[site] = local.date().isoformat()
+    return due
+
+
+@dg.schedule(
+    name="weekly_retrain",
+    job=retrain_job,
+    cron_schedule="0 * * * *",  # hourly in UTC; each site is due at its own Monday 03:00
+    execution_timezone="UTC",
+    default_status=dg.DefaultScheduleStatus.RUNNING,
+    description="Retrain every site weekly, Monday 03:00 in the site's own time zone, whatever "
+    "the residuals say.",
+)
+def weekly_retrain(context: dg.ScheduleEvaluationContext) -> Any:
+    resource = SiteResource()
+    known = set(context.instance.get_dynamic_partitions(SITES.name or "sites"))
+    zones = {}
+    for name in sorted(known):
+        try:
+            zones[name] = resource.load(name).site.timezone
+        except dg.Failure as e:  # a site file that went away: its partition stays, idle
+            context.log.warning(str(e))
+    now = context.scheduled_execution_time or dt.datetime.now(dt.UTC)
+    due = weekly_due(zones, now)
+    if not due:
+        return dg.SkipReason(f"no site at Monday 03:00 local time ({len(zones)} site(s))")
+    return [
+        dg.RunRequest(
+            run_key=f"weekly:{site}:{day}", partition_key=site, tags={"thermopilot/site": site}
+        )
+        for site, day in sorted(due.items())
+    ]

@@ -6,10 +6,11 @@ from typing import Any
 import dagster as dg
 import numpy as np
 import pandas as pd
-from dagster_duckdb import DuckDBResource
 
 from pipeline import paths, plots
 from pipeline.constants import STEP_SECONDS, STEPS_PER_DAY
+from pipeline.defs.partitions import SITES
+from pipeline.defs.resources import WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.site.units import clean_column
 from pipeline.trends import ingest
@@ -43,22 +44,23 @@ class RawTrendsConfig(dg.Config):
             kinds={"duckdb"},
         ),
     ],
+    partitions_def=SITES,
     pool="warehouse",
 )
 def raw_trends(
     context: dg.AssetExecutionContext,
     config: RawTrendsConfig,
-    duckdb: DuckDBResource,
+    duckdb: WarehouseResource,
     site: SiteResource,
 ):
-    cfg = site.load()
+    cfg = site.load(context.partition_key)
     landing = paths.site_landing_dir(cfg.site.name)
     files = sorted(
         p for p in landing.rglob("*") if p.is_file() and p.suffix.lower() in RAW_SUFFIXES
     )
     if not files:
         raise dg.Failure(f"no raw exports in {landing} (expected CSV or parquet files)")
-    with duckdb.get_connection() as con:
+    with duckdb.get_connection(cfg.site.name) as con:
         summary = ingest.ingest_files(con, cfg, files, reprocess=config.reprocess)
         totals = con.execute(
             "select count(*), min(ts_utc), max(ts_utc) from raw_trends where site = ?",
@@ -112,7 +114,10 @@ def raw_trends(
     )
     yield dg.MaterializeResult(
         asset_key="site_points",
-        metadata={"points": int(n_points[0]) if n_points else 0, "site_file": str(site.site_file)},
+        metadata={
+            "points": int(n_points[0]) if n_points else 0,
+            "site_file": str(site.path(cfg.site.name)),
+        },
     )
 
 
@@ -138,16 +143,17 @@ def _clean_metadata(df: pd.DataFrame, parquet: Path) -> dict[str, Any]:
     group_name="ingest",
     deps=["trends_15min"],
     kinds={"duckdb", "parquet"},
+    partitions_def=SITES,
     pool="warehouse",
     description="One row per 15 minutes, SI units, UTC with local time of day, regime, gap flag "
     "(0 measured, 1 short gap filled, 2 long gap left open). DuckDB table and parquet; hands on "
     "a reference (path + sha256) that pins these exact rows for the model chain.",
 )
 def clean_15min(
-    context: dg.AssetExecutionContext, duckdb: DuckDBResource, site: SiteResource
+    context: dg.AssetExecutionContext, duckdb: WarehouseResource, site: SiteResource
 ) -> dg.Output[CleanTable]:
-    cfg = site.load()
-    with duckdb.get_connection() as con:
+    cfg = site.load(context.partition_key)
+    with duckdb.get_connection(cfg.site.name) as con:
         df = ingest.build_clean(con, cfg, run_sql=False)
         parquet = ingest.write_clean(con, cfg, df)
     context.log.info(f"clean_15min: {len(df)} rows -> {parquet}")
@@ -183,7 +189,7 @@ def clean_15min_regular(clean_15min: CleanTable) -> dg.AssetCheckResult:
 )
 def clean_15min_ranges(clean_15min: CleanTable, site: SiteResource) -> dg.AssetCheckResult:
     df = _frame(clean_15min)
-    cfg = site.load()
+    cfg = site.load(clean_15min.site)
     bad: dict[str, int] = {}
     for role in cfg.points:
         col = clean_column(role)
@@ -202,7 +208,7 @@ def clean_15min_ranges(clean_15min: CleanTable, site: SiteResource) -> dg.AssetC
 )
 def clean_15min_coverage(clean_15min: CleanTable, site: SiteResource) -> dg.AssetCheckResult:
     df = _frame(clean_15min)
-    cfg = site.load()
+    cfg = site.load(clean_15min.site)
     coverage = {k: round(v, 4) for k, v in ingest.coverage_by_point(df).items()}
     low = {k: v for k, v in coverage.items() if v < cfg.cleaning.min_coverage}
     return dg.AssetCheckResult(

@@ -14,11 +14,11 @@ from typing import Any
 
 import dagster as dg
 import pandas as pd
-from dagster_duckdb import DuckDBResource
 
 from pipeline import paths, plots
 from pipeline.control.refs import config_key
-from pipeline.defs.resources import MlflowResource
+from pipeline.defs.partitions import SITES
+from pipeline.defs.resources import MlflowResource, WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
 from pipeline.modnn.windows import RegimeWindows
@@ -66,7 +66,7 @@ def _relabel(
     (a boundary recorded after clean_15min was built counts)."""
     from pipeline.trends import regimes
 
-    with duckdb.get_connection() as con:
+    with duckdb.get_connection(site.site.name) as con:
         recorded = regimes.recorded_regimes(con, site)
         if config.record_boundary:
             start = pd.Timestamp(config.record_boundary).tz_localize(site.tz).tz_convert("UTC")
@@ -96,6 +96,7 @@ def _spans_table(rw: RegimeWindows) -> str:
 
 @dg.asset(
     group_name="model",
+    partitions_def=SITES,
     kinds={"python"},
     description="Train/validation/test spans of the current regime (declared in the site file or "
     "recorded by the drift sensor), chronological, never crossing a regime boundary or a long gap.",
@@ -104,13 +105,13 @@ def regime_windows(
     context: dg.AssetExecutionContext,
     config: RegimeWindowsConfig,
     site: SiteResource,
-    duckdb: DuckDBResource,
+    duckdb: WarehouseResource,
     clean_15min: CleanTable,
 ) -> dg.Output[RegimeWindows]:
     from pipeline.modnn.timeline import timeline_png
     from pipeline.modnn.windows import split_spans, window_starts
 
-    clean = _relabel(_load_clean(clean_15min), config, site.load(), duckdb)
+    clean = _relabel(_load_clean(clean_15min), config, site.load(context.partition_key), duckdb)
     regime = config.regime or str(clean["regime"].iloc[-1])
     try:
         spans = split_spans(
@@ -150,6 +151,7 @@ class ModelTrainingConfig(dg.Config):
 
 @dg.asset(
     group_name="model",
+    partitions_def=SITES,
     kinds={"pytorch", "mlflow"},
     description="A PI-ModNN (or an ablation variant) trained on the regime's training span with "
     "early stopping on its validation span; logged to MLflow and registered as <site>-pimodnn.",
@@ -287,6 +289,7 @@ def _embedded_markdown(md_path: Path, pngs: list[Path]) -> str:
 
 @dg.asset(
     group_name="model",
+    partitions_def=SITES,
     kinds={"python", "mlflow"},
     description="Accuracy (rolling 24 h MAE/RMSE, error by lead) and physical consistency (TRV of "
     "the -4..+4 kW sweep, sign of dT/du by autograd) on the test span; Markdown + PNG + JSON, "
@@ -304,7 +307,7 @@ def consistency_report(
     from pipeline.consistency.report import build_report
     from pipeline.modnn.io import load_bundle
 
-    cfg = site.load()
+    cfg = site.load(context.partition_key)
     clean = _load_clean(clean_15min)
     bundle = load_bundle(pimodnn_model.bundle_dir)
     ev = evaluate_full(bundle, clean, regime_windows.spans, cfg.model.load_levels_kw)
@@ -339,6 +342,7 @@ def consistency_report(
 
 @dg.asset(
     group_name="model",
+    partitions_def=SITES,
     kinds={"python"},
     description="The paper's four-step guideline (Figure 15) as a verdict: accurate enough, "
     "physically consistent, which prior to add (from the prior-value study's rule importance), "

@@ -1,6 +1,8 @@
 """Resources shared by the assets: the DuckDB warehouse, the MLflow tracking/registry store,
 the site file and the IO manager that hands values from asset to asset."""
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import dagster as dg
@@ -26,8 +28,24 @@ class MlflowResource(dg.ConfigurableResource):
         return configure_mlflow(self.tracking_uri, self.experiment)
 
 
-def duckdb_resource() -> DuckDBResource:
-    return DuckDBResource(database=str(paths.warehouse_path()))
+class WarehouseResource(dg.ConfigurableResource):
+    """The DuckDB warehouse of a site: one file per site (paths.warehouse_path), so two site
+    partitions write at the same time; `database` pins one file for every site (tests).
+    Connections come from dagster-duckdb's resource, which retries a busy file."""
+
+    database: str = ""
+
+    def path(self, site: str) -> str:
+        return self.database or str(paths.warehouse_path(site))
+
+    @contextmanager
+    def get_connection(self, site: str) -> Iterator[Any]:
+        with DuckDBResource(database=self.path(site)).get_connection() as con:
+            yield con
+
+
+def duckdb_resource() -> WarehouseResource:
+    return WarehouseResource()
 
 
 def resources() -> dict[str, Any]:

@@ -2,9 +2,10 @@
 code_version from the SQL text, the SQL itself as the description."""
 
 import dagster as dg
-from dagster_duckdb import DuckDBResource
 
 from pipeline import sqlmodels
+from pipeline.defs.partitions import SITES
+from pipeline.defs.resources import WarehouseResource
 
 
 def _sql_asset(model: sqlmodels.SqlModel) -> dg.AssetsDefinition:
@@ -15,10 +16,11 @@ def _sql_asset(model: sqlmodels.SqlModel) -> dg.AssetsDefinition:
         code_version=model.code_version,
         description=f"SQL model `{model.path.name}` (DuckDB):\n\n```sql\n{model.sql.strip()}\n```",
         kinds={"duckdb", "sql"},
+        partitions_def=SITES,
         pool="warehouse",
     )
-    def _run(context: dg.AssetExecutionContext, duckdb: DuckDBResource) -> dg.MaterializeResult:
-        with duckdb.get_connection() as con:
+    def _run(context: dg.AssetExecutionContext, duckdb: WarehouseResource) -> dg.MaterializeResult:
+        with duckdb.get_connection(context.partition_key) as con:
             rows = sqlmodels.run_model(con, model)
             preview = con.execute(f"select * from {model.name} limit 5").df()
         context.log.info(f"{model.name}: {rows} rows")

@@ -7,6 +7,7 @@ import dagster as dg
 import pandas as pd
 
 from pipeline import paths
+from pipeline.defs.partitions import SITES
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.config import CONSTRAINED_VARIANTS
@@ -26,10 +27,10 @@ class StudyConfig(dg.Config):
     regime: str | None = None  # default: the regime in force at the end of the data
 
 
-def _grid(config: StudyConfig, site: SiteResource) -> Any:
+def _grid(config: StudyConfig, cfg: Any) -> Any:
     from pipeline.study.runner import STUDY_VARIANTS, StudyGrid
 
-    s = site.load().study
+    s = cfg.study
     return StudyGrid(
         train_days=tuple(config.train_days or s.train_days),
         val_days=config.val_days or s.val_days,
@@ -72,6 +73,7 @@ def _study_metadata(result: Any, rep: dict[str, Any]) -> dict[str, Any]:
 
 @dg.asset(
     group_name="model",
+    partitions_def=SITES,
     kinds={"pytorch", "mlflow"},
     description="Value of prior knowledge (paper §2.2.3.3): five variants x training sizes x seeds on "
     "one fixed test span; MAE, TRV and wrong-sign fraction per run, rule importance per rule and "
@@ -87,8 +89,8 @@ def prior_value_study(
     from pipeline.study.report import write_report
     from pipeline.study.runner import run_study
 
-    cfg = site.load()
-    grid = _grid(config, site)
+    cfg = site.load(context.partition_key)
+    grid = _grid(config, cfg)
     try:
         clean = clean_15min.load()
     except CleanTableChanged as e:

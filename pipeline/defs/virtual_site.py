@@ -7,6 +7,7 @@ from typing import Any
 import dagster as dg
 
 from pipeline import paths, plots
+from pipeline.defs.partitions import SITES
 from pipeline.defs.site_resource import SiteResource
 
 VIRTUAL_SITE_NAME = "virtual-office"  # [site] name of sites/virtual_office.toml
@@ -27,6 +28,7 @@ class VirtualSiteConfig(dg.Config):
 @dg.asset(
     group_name="ingest",
     kinds={"energyplus", "csv"},
+    partitions_def=SITES,
     description="Raw BMS trend exports of the EnergyPlus virtual office under the "
     "Guideline-36-style baseline with excitation (long CSV: BMS point names, degF/CFM, "
     "change-of-value timestamps, noise, gaps and glitches), written to the site's landing "
@@ -37,7 +39,7 @@ def virtual_site_trends(
 ) -> dg.MaterializeResult:
     from pipeline.virtual_site.simulate import DEFAULT_REGIME_CHANGE, simulate_site
 
-    cfg = site.load()
+    cfg = site.load(context.partition_key)
     if cfg.site.name != VIRTUAL_SITE_NAME:
         context.log.info(f"site {cfg.site.name!r} is a real site: nothing to simulate")
         return dg.MaterializeResult(metadata={"skipped": f"site {cfg.site.name} is not virtual"})
