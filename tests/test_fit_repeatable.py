@@ -56,6 +56,28 @@ def test_compiled_step_loop_matches_pytorch(variant: str, teacher_ratio: float) 
         assert torch.allclose(a, b, rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.skipif(not rollout.available(), reason="no C compiler: the PyTorch loop is used")
+@pytest.mark.parametrize("variant", ["pimodnn", "modnn_c"])
+def test_compiled_jacobian_matches_pytorch(variant: str) -> None:
+    """Row by row (one horizon step's gradient at a time, as the consistency check runs it),
+    the compiled backward, which starts below the last non-zero output gradient, gives the
+    PyTorch loop's Jacobian dT/du in float64."""
+    from pipeline.consistency.metrics import horizon_jacobian
+
+    model = build_model(ModelConfig(variant=variant, encoder_len=12, decoder_len=10)).double()  # type: ignore[arg-type]
+    g = torch.Generator().manual_seed(11)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.copy_(torch.randn(p.shape, generator=g, dtype=p.dtype) * 0.7)
+    win = torch.randn(5, 22, len(FEATURES), generator=g, dtype=torch.float64)
+    jac = []
+    for compiled in (True, False):
+        model.compiled = compiled
+        jac.append(horizon_jacobian(model, win))
+    assert torch.allclose(jac[0], jac[1], rtol=0, atol=1e-10)
+    assert jac[0].abs().sum() > 0
+
+
 def _fit_json(tmp: Path, data: Path, name: str) -> dict:
     out = tmp / f"{name}.json"
     rc = main(

@@ -142,23 +142,24 @@ def _window_major(v: Tensor) -> Tensor:
 
 
 class _Rollout(torch.autograd.Function):
-    """preds = rollout(drive, md, gi, wx, whh, bhh, hw, hb, w1, w2, b1, b2, k, c, bm, dm), all
-    step inputs time-major: drive, md (T, N), gi (T, 3H, N); preds (D, N)."""
+    """preds = rollout(drive, md, w, wih, bih, wx, whh, bhh, hw, hb, w1, w2, b1, b2, k, c, bm, dm),
+    step inputs time-major: drive, md (T, N), w (T, F, N); preds (D, N). The GRU's input gates
+    are computed inside the C loop; the backward returns every parameter's gradient from it."""
 
     @staticmethod
     def forward(ctx: Any, meta: dict[str, Any], *tensors: Tensor) -> Tensor:
-        drive, md, gi, wx, whh, bhh, hw, hb, w1, w2, b1, b2, k, c, bm, dm = tensors
+        drive, md, w, wih, bih, wx, whh, bhh, hw, hb, w1, w2, b1, b2, k, c, bm, dm = tensors
         xm, keep, e_len = meta["xm"], meta["keep"], meta["e_len"]
         t, n = drive.shape
-        h, hf = whh.shape[1], w1.shape[0]
+        h, hf, f = whh.shape[1], w1.shape[0], wih.shape[1]
         save = any(ctx.needs_input_grad[1:])
         new = drive.new_empty
         preds = new(t - e_len + 1, n)
         shapes = [(t, n), (t, n), (t, n), (t, hf, n), (t, h, n), (t, 3 * h, n), (t, h, n)]
         s = [new(sh) if save else None for sh in shapes]
         _fn("rollout_fwd", drive.dtype)(
-            *_i(n, t, e_len, h, hf, wx is not None, save),
-            *map(_ptr, (drive, md, xm, keep, gi, wx, whh, bhh, hw)),
+            *_i(n, t, e_len, h, hf, f, wx is not None, save),
+            *map(_ptr, (drive, md, xm, keep, w, wih, bih, wx, whh, bhh, hw)),
             *_d(hb),
             *map(_ptr, (w1, w2, b1)),
             *_d(b2, k, c, bm, dm),
@@ -173,56 +174,46 @@ class _Rollout(torch.autograd.Function):
     @staticmethod
     def backward(ctx: Any, d_preds: Tensor) -> tuple[Tensor | None, ...]:
         saved = ctx.saved_tensors
-        drive, md, gi, wx, whh, bhh, hw, hb, w1, w2, b1, b2, k, c, bm, dm = saved[:16]
-        s_x, s_m, s_q, s_a, s_h, s_g, s_ghn = saved[16:]
+        drive, md, w, wih, bih, wx, whh, bhh, hw, hb, w1, w2, b1, b2, k, c, bm, dm = saved[:18]
+        s_x, s_m, s_q, s_a, s_h, s_g, s_ghn = saved[18:]
         t, n = drive.shape
-        h, hf = whh.shape[1], w1.shape[0]
+        h, hf, f = whh.shape[1], w1.shape[0], wih.shape[1]
+        g = 3 * h
         new = drive.new_empty
-        adj = [new(t, n), new(t, n), new(t, n), new(t, 3 * h, n), new(t, 3 * h, n)]
-        d_preds = d_preds.contiguous()
+        d_q, d_md = new(t, n), new(t, n)
+        d_w = new(t, f, n) if ctx.needs_input_grad[3] else None
+        sizes = [1, 1, 1, 1, 1, 1, h, hf, hf, hf, g * f, g, g, g * h, g]
+        grads = torch.zeros(sum(sizes), dtype=torch.float64)
+        d_preds = d_preds.contiguous()  # held here: the C call reads it by address
         _fn("rollout_bwd", drive.dtype)(
-            *_i(n, t, ctx.meta["e_len"], h, hf, wx is not None),
-            *map(_ptr, (ctx.meta["keep"], wx, whh, hw, w1, w2)),
+            *_i(n, t, ctx.meta["e_len"], h, hf, f, wx is not None),
+            *map(_ptr, (ctx.meta["keep"], w, wih, wx, whh, hw, w1, w2)),
             *_d(k, c, bm, dm),
-            *map(_ptr, (s_a, s_h, s_g, s_ghn, d_preds, *adj)),
+            *map(_ptr, (s_x, s_m, s_q, s_a, s_h, s_g, s_ghn, d_preds)),
+            *map(_ptr, (d_q, d_md, d_w)),
+            _ptr(grads),
         )
-        d_dx, d_q, d_md, d_gi, d_gh = adj
-        return (None, d_q, d_md, d_gi, *_param_grads(wx, w2, s_x, s_m, s_q, s_a, s_h, adj))
-
-
-def _param_grads(
-    wx: Tensor | None,
-    w2: Tensor,
-    s_x: Tensor,
-    s_m: Tensor,
-    s_q: Tensor,
-    s_a: Tensor,
-    s_h: Tensor,
-    adj: list[Tensor],
-) -> list[Tensor | None]:
-    """Gradients of the loop's parameters: sums over (step, window) of adjoint x local term,
-    as batched matrix products over steps (time-major, so no transposing copies)."""
-    d_dx, d_q, d_md, d_gi, d_gh = adj
-
-    def per_step(a: Tensor, v: Tensor) -> Tensor:  # sum_t a[t] @ v[t], a (T, K, N), v (T, N)
-        return torch.bmm(a, v.unsqueeze(-1)).sum(0).squeeze(-1)
-
-    slope = 1 - s_a * s_a  # tanh' of f_A's hidden units, (T, Hf, N)
-    return [
-        None if wx is None else per_step(d_gi, s_x),
-        torch.bmm(d_gh[1:], s_h[:-1].transpose(1, 2)).sum(0),  # W_hh (h_{-1} = 0)
-        d_gh.sum((0, 2)),  # b_hh
-        per_step(s_h, d_q),  # head weight
-        d_q.sum(),  # head bias
-        w2 * per_step(slope, d_dx * s_q),  # f_A w1
-        per_step(s_a, d_dx),  # f_A w2
-        w2 * per_step(slope, d_dx),  # f_A b1
-        d_dx.sum(),  # f_A b2
-        -(d_q * s_x).sum(),  # k
-        (d_q * (s_m - s_x)).sum(),  # c
-        (d_md * (s_x - s_m)).sum(),  # b
-        -(d_md * s_m).sum(),  # d
-    ]
+        parts = [v.to(drive.dtype) for v in grads.split(sizes)]
+        gk, gc, gbm, gdm, ghb, gb2, ghw, gw1, gw2, gb1, gwih, gbih, gwx, gwhh, gbhh = parts
+        scalar = [v.reshape(()) for v in (ghb, gb2, gk, gc, gbm, gdm)]
+        return (
+            None,
+            d_q,
+            d_md,
+            d_w,
+            gwih.view(g, f),
+            gbih,
+            None if wx is None else gwx,
+            gwhh.view(g, h),
+            gbhh,
+            ghw,
+            scalar[0],
+            gw1,
+            gw2,
+            gb1,
+            scalar[1],
+            *scalar[2:],
+        )
 
 
 def rollout(
@@ -246,10 +237,11 @@ def rollout(
     f_a = (w1, w2, b1, b2) prepared weights; gains = (k, c, b, d).
     """
     w, w_ih, b_ih, wx, whh, bhh = gru
+    if w_ih.shape[1] + 2 > 24:  # the C reductions hold at most 24 rows (csrc: MAXK)
+        raise ValueError(f"at most 22 GRU inputs in the compiled loop, got {w_ih.shape[1]}")
     dtype = drive.dtype
-    # input gates of every step at once, computed time-major: (3H, F) @ (T, F, N) -> (T, 3H, N)
-    gi = torch.matmul(w_ih, _time_major(w)) + b_ih.unsqueeze(-1)
-    tensors = [_time_major(drive), _time_major(md), gi, wx, whh, bhh, *head, *f_a, *gains]
+    tensors = [_time_major(drive), _time_major(md), _time_major(w), w_ih, b_ih, wx, whh, bhh]
+    tensors += [*head, *f_a, *gains]
     prepared = [None if v is None else v.to(dtype).contiguous() for v in tensors]
     meta = {
         "xm": _time_major(xm.to(dtype)),
