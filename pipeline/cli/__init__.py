@@ -28,6 +28,7 @@ COMMANDS = (
     "act",
     "registry",
     "demo",
+    "fleet",
 )
 
 

@@ -58,6 +58,10 @@ class EvaluationPlan:
     weather: str = "dulles"
     regime_change: dt.date | None = None  # the gains of the regime trained on
     gains_seed: int = 0  # the virtual site's seed: the same people on the same days
+    # a fleet building (virtual_site.fleet.FleetSite): its own geometry and gains; None is
+    # the reference office
+    building: Any = None
+    gains: GainsConfig | None = None
 
     @property
     def dates(self) -> list[str]:
@@ -81,7 +85,9 @@ def baselines(site: SiteConfig) -> dict[str, Controller]:
 
 
 def run_on_site(controller: Controller, site: SiteConfig, plan: EvaluationPlan) -> pd.DataFrame:
-    gains = OfficeGains(GainsConfig(regime_change=plan.regime_change), seed=plan.gains_seed)
+    gains = OfficeGains(
+        plan.gains or GainsConfig(regime_change=plan.regime_change), seed=plan.gains_seed
+    )
     return run_closed_loop(
         controller,
         start=plan.start,
@@ -90,6 +96,7 @@ def run_on_site(controller: Controller, site: SiteConfig, plan: EvaluationPlan) 
         gains=gains,
         comfort=site.comfort,
         limits=site.actuators,
+        building=plan.building,
     )
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -56,14 +57,28 @@ def evaluate_state(
     days: int,
     weather: str,
     out_dir: Path,
+    fleet_site: Any = None,
 ) -> tuple[dict[str, Any], str, bool]:
-    """(the evaluation JSON, its report page, whether it came from the cache)."""
+    """(the evaluation JSON, its report page, whether it came from the cache). `fleet_site`
+    (a virtual_site.fleet.FleetSite): run that building, in its climate, with its gains."""
     from pipeline.control.build import load_policy
     from pipeline.control.refs import config_key
     from pipeline.modnn.io import load_bundle
 
     plan = plan_for(rw, site, days, weather)
-    key = config_key(agent.key, ensemble.key, plan.start, days, weather, site.control.model_dump())
+    fleet_key: list[Any] = []
+    if fleet_site is not None:
+        plan = replace(
+            plan,
+            weather=fleet_site.weather,
+            building=fleet_site.building,
+            gains=fleet_site.gains_config(plan.regime_change),
+            gains_seed=fleet_site.seed,
+        )
+        fleet_key = [fleet_site.to_json()]
+    key = config_key(
+        agent.key, ensemble.key, plan.start, days, weather, site.control.model_dump(), *fleet_key
+    )
     cached = out_dir / key / "evaluation.json"
     if cached.exists():  # the same agent on the same days: the same closed loop
         out = json.loads(cached.read_text())

@@ -221,6 +221,7 @@ def controller_evaluation(
     sac_agent: AgentRef,
 ) -> dg.Output[dict[str, Any]]:
     from pipeline.control.evaluation import evaluate_state
+    from pipeline.defs.virtual_site import fleet_spec
 
     cfg = site.load(context.partition_key)
     out, md, cached = evaluate_state(
@@ -232,6 +233,7 @@ def controller_evaluation(
         config.days,
         config.weather,
         _control_dir(regime_windows.site, "evaluation"),
+        fleet_site=fleet_spec(site.path(cfg.site.name), cfg.site.name),
     )
     if cached:
         context.log.info(f"controller_evaluation: cached ({out['report_dir']})")

@@ -87,7 +87,10 @@ def fleet_summary(
 
 fleet_job = dg.define_asset_job(
     "fleet_job",
-    selection=dg.AssetSelection.groups("ingest", "model", "control", "deploy"),
+    # the priors study (and the guideline that reads it) is research, not operations: a site
+    # materialises it on demand
+    selection=dg.AssetSelection.groups("ingest", "model", "control", "deploy")
+    - dg.AssetSelection.assets("prior_value_study", "model_guideline"),
     partitions_def=SITES,
     executor_def=dg.multiprocess_executor.configured(
         {
@@ -96,7 +99,8 @@ fleet_job = dg.define_asset_job(
             "start_method": {"forkserver": {"preload_modules": ["pipeline.definitions"]}},
         }
     ),
-    description="One site's whole chain (a partition) on the multiprocess executor: the "
+    description="One site's chain (a partition; all but the priors study) on the multiprocess "
+    "executor: the "
     "instance's run queue runs several sites at once (fleet demo, backfills).",
 )
 

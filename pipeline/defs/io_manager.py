@@ -76,10 +76,27 @@ class JsonIOManager(dg.ConfigurableIOManager):
         """What `key` last handed on, outside a run (the CLI reads results this way)."""
         return decode(json.loads(self._path(key, partition).read_text()))
 
+    @staticmethod
+    def _input_partition(context: dg.InputContext) -> str | None:
+        """The upstream partition to load: the run's own site (an asset check, run as its own
+        step, is handed every partition of its asset, but checks this run's), else the one
+        partition the mapping names."""
+        if not context.has_asset_partitions:
+            return None
+        if context.has_partition_key:
+            return context.partition_key
+        keys = context.asset_partition_keys
+        if len(keys) != 1:
+            raise dg.Failure(
+                f"{context.asset_key.to_user_string()}: expected one partition to load, "
+                f"got {len(keys)}"
+            )
+        return keys[0]
+
     def load_input(self, context: dg.InputContext) -> Any:
         upstream = context.upstream_output
         key = context.asset_key
-        partition = context.asset_partition_key if context.has_asset_partitions else None
+        partition = self._input_partition(context)
         path = self._path(key, partition)
         if not path.exists():
             where = f" partition {partition!r}" if partition else ""

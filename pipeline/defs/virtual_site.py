@@ -40,7 +40,9 @@ def virtual_site_trends(
     from pipeline.virtual_site.simulate import DEFAULT_REGIME_CHANGE, simulate_site
 
     cfg = site.load(context.partition_key)
-    if cfg.site.name != VIRTUAL_SITE_NAME:
+    landing = paths.site_landing_dir(cfg.site.name)
+    fleet = fleet_spec(site.path(cfg.site.name), cfg.site.name)
+    if cfg.site.name != VIRTUAL_SITE_NAME and fleet is None:
         context.log.info(f"site {cfg.site.name!r} is a real site: nothing to simulate")
         return dg.MaterializeResult(metadata={"skipped": f"site {cfg.site.name} is not virtual"})
     if config.regime_change is not None:
@@ -48,17 +50,25 @@ def virtual_site_trends(
     else:
         lamps = [r for r in cfg.regimes if r.name == "heat_lamps"]
         regime_change = lamps[0].start_date.date() if lamps else DEFAULT_REGIME_CHANGE
-    landing = paths.site_landing_dir(cfg.site.name)
-    result = simulate_site(
-        days=config.days,
-        weather=config.weather,
-        regime_change=regime_change,
-        out_dir=landing,
-        seed=config.seed,
-        economizer=config.economizer,
-        excitation=config.excitation,
-        start=dt.date.fromisoformat(config.start),
-    )
+    start = dt.date.fromisoformat(config.start)
+    if fleet is not None:  # a building of a simulated fleet: its own climate, size and gains
+        from dataclasses import replace
+
+        from pipeline.virtual_site.fleet import simulate_fleet_site
+
+        spec = replace(fleet, regime_change=regime_change)
+        result = simulate_fleet_site(spec, config.days, landing, start=start, site=cfg)
+    else:
+        result = simulate_site(
+            days=config.days,
+            weather=config.weather,
+            regime_change=regime_change,
+            out_dir=landing,
+            seed=config.seed,
+            economizer=config.economizer,
+            excitation=config.excitation,
+            start=start,
+        )
     context.log.info(
         f"simulated {config.days} days in {result.seconds['simulate']:.1f} s; "
         f"wrote {result.rows} rows in {len(result.files)} files to {landing}"
@@ -66,6 +76,17 @@ def virtual_site_trends(
     return dg.MaterializeResult(
         metadata=_simulation_metadata(result, config, landing, regime_change)
     )
+
+
+def fleet_spec(site_file: Path, name: str) -> Any:
+    """The FleetSite of `name` when its site file was written by `write_fleet` (a fleet.json
+    beside the site files' folder lists it), else None."""
+    from pipeline.virtual_site.fleet import FLEET_MANIFEST, load_fleet
+
+    root = site_file.parent.parent
+    if not (root / FLEET_MANIFEST).is_file():
+        return None
+    return next((s for s in load_fleet(root) if s.name == name), None)
 
 
 def _simulation_metadata(

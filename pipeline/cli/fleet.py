@@ -1,0 +1,270 @@
+"""`thermopilot fleet demo [--sites N] [--profile quick|full] [--json PATH]`: N virtual
+buildings in different climates through the whole chain, each site a partition, run by
+Dagster's own machinery.
+
+The command writes the fleet's site files (state/fleet/sites/, with fleet.json), registers
+them as partitions, starts the Dagster daemon and queues one `fleet_job` run per site with
+`dagster job launch`. The instance's run queue (config/dagster.yaml: two runs at a time, one
+per site) starts them, each on the multiprocess executor; then `fleet_summary_job` puts the
+sites side by side. The Dagster UI (`make ui`) shows the same instance afterwards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from pipeline import paths
+
+# A fleet demo that fits a 2-core machine: shorter simulation, spans and SAC run than the
+# single-site demo (`full` keeps the demo's defaults).
+PROFILES: dict[str, dict[str, Any]] = {
+    "quick": {
+        "virtual_site_trends": {"config": {"days": 75, "start": "2025-05-20"}},
+        "regime_windows": {"config": {"train_days": 20, "val_days": 5, "test_days": 7}},
+        "sac_agent": {"config": {"timesteps": 60_000}},
+        "controller_evaluation": {"config": {"days": 7}},
+    },
+    "full": {},
+    # test-sized, every asset runs (the site files open the accuracy and comfort gates)
+    "smoke": {
+        "virtual_site_trends": {"config": {"days": 16, "start": "2025-06-24"}},
+        "regime_windows": {"config": {"train_days": 5, "val_days": 2, "test_days": 2}},
+        "pimodnn_model": {"config": {"epochs": 3}},
+        "pimodnn_ensemble": {"config": {"members": 2}},
+        "sac_agent": {
+            "config": {
+                "timesteps": 640,
+                "num_envs": 4,
+                "learning_starts": 128,
+                "batch_size": 64,
+                "hidden": 32,
+                "ensemble": 2,
+            }
+        },
+        "controller_evaluation": {"config": {"days": 1}},
+        "deployable_controller": {"config": {"min_saving": -10.0}},
+    },
+}
+OPEN_GATES = "\n[model]\nmae_threshold_c = 5.0\n\n[control]\nmax_violation_ch_per_day = 1000.0\n"
+TERMINAL = {"SUCCESS", "FAILURE", "CANCELED"}
+
+
+def add_parser(sub: Any) -> None:
+    fleet = sub.add_parser("fleet", help="a fleet of sites as partitions of one graph")
+    fleet_sub = fleet.add_subparsers(dest="fleet_command", required=True, metavar="SUBCOMMAND")
+    p = fleet_sub.add_parser(
+        "demo",
+        help="N virtual buildings in different climates through the whole chain",
+        description="Write N virtual sites, queue one fleet_job run per site on the Dagster "
+        "instance (the daemon runs two at a time), then materialise fleet_summary.",
+    )
+    p.add_argument("--sites", type=int, default=3, metavar="N", help="buildings (default 3)")
+    p.add_argument(
+        "--profile",
+        choices=sorted(PROFILES),
+        default="quick",
+        help="quick (default): 75 simulated days, 60k SAC steps, 7 evaluation days; "
+        "full: the single-site demo's settings; smoke: test-sized, with the accuracy and "
+        "comfort gates opened in the site files so every asset runs",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the fleet's buildings")
+    p.add_argument(
+        "--timeout", type=float, default=120.0, metavar="MIN", help="give up after MIN minutes"
+    )
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON here")
+    p.set_defaults(func=run)
+
+
+def write_sites(n: int, seed: int, out: Path, extra_toml: str = "") -> list[Any]:
+    """The fleet's site files and manifest (its trends come from virtual_site_trends);
+    `extra_toml` is appended to every site file."""
+    from pipeline.virtual_site.fleet import (
+        FLEET_MANIFEST,
+        SITES_FOLDER,
+        fleet_specs,
+        write_site_file,
+    )
+
+    specs = fleet_specs(n, seed)
+    sites = [write_site_file(s, out / SITES_FOLDER) for s in specs]
+    if extra_toml:
+        from pipeline.site.config import load_site
+
+        for f in sites:
+            f.write_text(f.read_text(encoding="utf-8") + extra_toml, encoding="utf-8")
+            load_site(f)
+    manifest = {
+        "days": None,  # simulated by the virtual_site_trends asset of each partition
+        "start": None,
+        "sites": [
+            s.to_json() | {"site_file": str(f.relative_to(out))}
+            for s, f in zip(specs, sites, strict=True)
+        ],
+    }
+    (out / FLEET_MANIFEST).write_text(json.dumps(manifest, indent=2), encoding="utf-8")
+    return specs
+
+
+@contextlib.contextmanager
+def daemon(env: dict[str, str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """`dagster-daemon run` for the project's workspace (run queue, sensors, schedules)."""
+    exe = Path(sys.executable).with_name("dagster-daemon")
+    with open(log, "ab") as out:
+        proc = subprocess.Popen(
+            [str(exe), "run", "-w", str(paths.PROJECT_ROOT / "workspace.yaml")],
+            cwd=paths.PROJECT_ROOT,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def launch(job: str, site: str | None, run_config: dict[str, Any], env: dict[str, str]) -> str:
+    """Queue one run of `job` (for partition `site`) on the instance; return its run id."""
+    run_id = str(uuid.uuid4())
+    tags = {"dagster/partition": site, "thermopilot/site": site} if site else {}
+    cmd = [
+        str(Path(sys.executable).with_name("dagster")),
+        "job",
+        "launch",
+        "-j",
+        job,
+        "-w",
+        str(paths.PROJECT_ROOT / "workspace.yaml"),
+        "--run-id",
+        run_id,
+        "--config-json",
+        json.dumps(run_config),
+        "--tags",
+        json.dumps(tags),
+    ]
+    done = subprocess.run(cmd, cwd=paths.PROJECT_ROOT, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"dagster job launch {job} ({site}) failed:\n{done.stderr[-3000:]}")
+    return run_id
+
+
+def wait(instance: Any, runs: dict[str, str], timeout_s: float, every_s: float = 20.0) -> None:
+    """Until every run is finished; a line of statuses every `every_s` seconds."""
+    t0 = last = time.monotonic()
+    while True:
+        status = {name: instance.get_run_by_id(rid).status.value for name, rid in runs.items()}
+        if all(s in TERMINAL for s in status.values()):
+            return
+        if time.monotonic() - t0 > timeout_s:
+            raise RuntimeError(f"runs not finished after {timeout_s / 60:.0f} min: {status}")
+        if time.monotonic() - last >= every_s:
+            last = time.monotonic()
+            line = ", ".join(f"{k} {v}" for k, v in status.items())
+            print(f"  [{time.monotonic() - t0:5.0f} s] {line}", flush=True)
+        time.sleep(2.0)
+
+
+def run_times(instance: Any, run_id: str) -> dict[str, Any]:
+    rec = instance.get_run_record_by_id(run_id)
+    start, end = rec.start_time, rec.end_time
+    return {
+        "run_id": run_id,
+        "status": rec.dagster_run.status.value,
+        "start": start,
+        "end": end,
+        "seconds": round(end - start, 1) if start and end else None,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from pipeline.cli import UsageError
+    from pipeline.cli.state_runs import instance
+    from pipeline.defs.partitions import register_sites
+
+    if args.sites < 1:
+        raise UsageError(f"--sites must be at least 1, got {args.sites}")
+    t0 = time.perf_counter()
+    state = paths.state_dir()
+    out = state / "fleet"
+    print(f"writing {args.sites} virtual site(s) to {out}", flush=True)
+    specs = write_sites(args.sites, args.seed, out, OPEN_GATES if args.profile == "smoke" else "")
+    os.environ["THERMOPILOT_SITES_DIR"] = str(out / "sites")
+    os.environ.pop("THERMOPILOT_SITE", None)  # the fleet's folder names the sites
+    inst = instance()
+    env = dict(os.environ) | {"THERMOPILOT_STATE": str(state)}
+    names = [s.name for s in specs]
+    register_sites(inst, names)
+    config = {"ops": PROFILES[args.profile]}
+    log = out / "dagster-daemon.log"
+    with daemon(env, log):
+        print(f"daemon started (log {log}); queueing {len(names)} fleet_job run(s)", flush=True)
+        runs = {name: launch("fleet_job", name, config, env) for name in names}
+        wait(inst, runs, args.timeout * 60)
+        summary_run = launch("fleet_summary_job", None, {}, env)
+        wait(inst, {"fleet_summary": summary_run}, 600)
+    times = {name: run_times(inst, rid) for name, rid in runs.items()}
+    starts = [t["start"] for t in times.values() if t["start"]]
+    ends = [t["end"] for t in times.values() if t["end"]]
+    table_csv = out / "fleet_summary.csv"
+    table = pd.read_csv(table_csv) if table_csv.exists() else pd.DataFrame()
+    result = {
+        "profile": args.profile,
+        "sites": [s.to_json() for s in specs],
+        "runs": times,
+        "fleet_summary_run": run_times(inst, summary_run),
+        "sites_wall_seconds": round(max(ends) - min(starts), 1) if starts and ends else None,
+        "sum_of_site_run_seconds": round(sum(t["seconds"] or 0 for t in times.values()), 1),
+        "wall_seconds": round(time.perf_counter() - t0, 1),
+        "fleet_table": table.to_dict("records"),
+        "where": {
+            "site_files": str(out / "sites"),
+            "fleet_summary": str(table_csv),
+            "fleet_plot": str(out / "fleet_summary.png"),
+            "warehouses": str(state / "warehouse"),
+            "dagster_home": os.environ.get("DAGSTER_HOME", ""),
+            "mlflow": str(paths.mlflow_dir()),
+            "daemon_log": str(log),
+        },
+        "success": all(t["status"] == "SUCCESS" for t in times.values()),
+    }
+    _print(result, table)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=1, default=str))
+    if not result["success"]:
+        failed = [k for k, t in times.items() if t["status"] != "SUCCESS"]
+        print(f"thermopilot fleet demo: runs not green: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _print(result: dict[str, Any], table: Any) -> None:
+    print("\n== ThermoPilot fleet demo ==")
+    for name, t in result["runs"].items():
+        print(f"  {name:<24} {t['status']:<8} {t['seconds']} s  run {t['run_id']}")
+    print(
+        f"  sites wall {result['sites_wall_seconds']} s for "
+        f"{result['sum_of_site_run_seconds']} s of site runs; all in {result['wall_seconds']} s"
+    )
+    if len(table):
+        print(table.to_string(index=False))
+    print("  where:")
+    for k, v in result["where"].items():
+        print(f"    {k:<14} {v}")
+    print("  look at it: `make ui` (Dagster UI: Assets, partitions by site; fleet_summary)")
