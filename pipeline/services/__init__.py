@@ -1,0 +1,1 @@
+"""Services the pipeline runs on (no Dagster here): PostgreSQL and the MLflow server."""
