@@ -10,7 +10,7 @@ STATE ?= $(CURDIR)/state
 export THERMOPILOT_STATE := $(STATE)
 export DAGSTER_HOME := $(STATE)/dagster_home
 
-.PHONY: demo test lint typecheck pytest ui validate bench clean-state
+.PHONY: demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH"; exit 1; }
@@ -25,6 +25,15 @@ $(DAGSTER_HOME)/dagster.yaml: config/dagster.yaml
 
 demo: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/thermopilot demo --json $(STATE)/demo_summary.json
+
+# three virtual buildings in different climates, each a partition, on a PostgreSQL cluster
+# (state/postgres, kept) behind Dagster and `mlflow server`; the daemon runs two sites at a time
+fleet-demo: $(STAMP)
+	$(BIN)/thermopilot fleet demo --backend postgres --sites 3 --json $(STATE)/fleet_demo.json
+
+# the Dagster UI (with its daemon) and MLflow on the fleet demo's Postgres state
+fleet-ui: $(STAMP)
+	$(BIN)/thermopilot fleet ui --backend postgres
 
 lint: $(STAMP)
 	$(BIN)/ruff check pipeline tests benchmarks

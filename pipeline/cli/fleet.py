@@ -81,8 +81,24 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--timeout", type=float, default=120.0, metavar="MIN", help="give up after MIN minutes"
     )
+    p.add_argument(
+        "--backend",
+        choices=("sqlite", "postgres"),
+        default="sqlite",
+        help="sqlite (default): Dagster and MLflow in state/; postgres: a PostgreSQL cluster "
+        "in state/postgres (started, kept) holds Dagster's storage and, behind `mlflow "
+        "server`, MLflow's",
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON here")
     p.set_defaults(func=run)
+    u = fleet_sub.add_parser(
+        "ui",
+        help="the Dagster UI and MLflow on the fleet demo's state (postgres backend: starts "
+        "the cluster and `mlflow server` first)",
+    )
+    u.add_argument("--backend", choices=("sqlite", "postgres"), default="sqlite")
+    u.add_argument("--port", type=int, default=3000, help="Dagster UI port (default 3000)")
+    u.set_defaults(func=run_ui)
 
 
 def write_sites(n: int, seed: int, out: Path, extra_toml: str = "") -> list[Any]:
@@ -190,12 +206,64 @@ def run_times(instance: Any, run_id: str) -> dict[str, Any]:
     }
 
 
-def run(args: argparse.Namespace) -> int:
-    import pandas as pd
+PG_PORT = int(os.environ.get("THERMOPILOT_PG_PORT", "54329"))
+MLFLOW_PORT = int(os.environ.get("THERMOPILOT_MLFLOW_PORT", "5000"))
 
+
+@contextlib.contextmanager
+def backend(name: str, state: Path) -> Iterator[dict[str, str]]:
+    """The environment of a backend while it serves: SQLite needs nothing; Postgres starts
+    (or restarts) the kept cluster in state/postgres and `mlflow server` on it."""
+    import shutil
+
+    if name == "sqlite":
+        home = Path(os.environ.get("DAGSTER_HOME") or state / "dagster_home")
+        yield {"DAGSTER_HOME": str(home)}
+        return
+    from pipeline.services.postgres import (
+        DAGSTER_PG_CONFIG,
+        start_mlflow_server,
+        start_pg_server,
+    )
+
+    server = start_pg_server(PG_PORT, root=state / "postgres", keep=True)
+    mlflow = None
+    try:
+        server.create_database("dagster", reuse=True)
+        mlflow_url = server.create_database("mlflow", reuse=True)
+        mlflow = start_mlflow_server(mlflow_url, state / "mlflow_server", port=MLFLOW_PORT)
+        home = state / "dagster_home_pg"
+        home.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(DAGSTER_PG_CONFIG, home / "dagster.yaml")
+        print(f"postgres on {server.host}:{server.port} ({server.data_dir}); mlflow {mlflow.url}")
+        yield server.env("dagster") | {
+            "DAGSTER_HOME": str(home),
+            "MLFLOW_TRACKING_URI": mlflow.url,
+        }
+    finally:
+        if mlflow is not None:
+            mlflow.stop()
+        server.stop()
+
+
+def run_ui(args: argparse.Namespace) -> int:
+    state = paths.state_dir()
+    os.environ["THERMOPILOT_SITES_DIR"] = str(state / "fleet" / "sites")
+    with backend(args.backend, state) as env:
+        dagster = Path(sys.executable).with_name("dagster")
+        cmd = [str(dagster), "dev", "-h", "127.0.0.1", "-p", str(args.port)]
+        print(f"Dagster UI http://127.0.0.1:{args.port} (Ctrl-C stops it)", flush=True)
+        with contextlib.suppress(KeyboardInterrupt):
+            subprocess.run(
+                [*cmd, "-w", str(paths.PROJECT_ROOT / "workspace.yaml")],
+                cwd=paths.PROJECT_ROOT,
+                env=dict(os.environ) | env,
+            )
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
     from pipeline.cli import UsageError
-    from pipeline.cli.state_runs import instance
-    from pipeline.defs.partitions import register_sites
 
     if args.sites < 1:
         raise UsageError(f"--sites must be at least 1, got {args.sites}")
@@ -206,6 +274,19 @@ def run(args: argparse.Namespace) -> int:
     specs = write_sites(args.sites, args.seed, out, OPEN_GATES if args.profile == "smoke" else "")
     os.environ["THERMOPILOT_SITES_DIR"] = str(out / "sites")
     os.environ.pop("THERMOPILOT_SITE", None)  # the fleet's folder names the sites
+    with backend(args.backend, state) as backend_env:
+        os.environ.update(backend_env)
+        return _run_fleet(args, specs, state, out, t0)
+
+
+def _run_fleet(
+    args: argparse.Namespace, specs: list[Any], state: Path, out: Path, t0: float
+) -> int:
+    import pandas as pd
+
+    from pipeline.cli.state_runs import instance
+    from pipeline.defs.partitions import register_sites
+
     inst = instance()
     env = dict(os.environ) | {"THERMOPILOT_STATE": str(state)}
     names = [s.name for s in specs]
@@ -225,6 +306,7 @@ def run(args: argparse.Namespace) -> int:
     table = pd.read_csv(table_csv) if table_csv.exists() else pd.DataFrame()
     result = {
         "profile": args.profile,
+        "backend": args.backend,
         "sites": [s.to_json() for s in specs],
         "runs": times,
         "fleet_summary_run": run_times(inst, summary_run),
@@ -238,7 +320,7 @@ def run(args: argparse.Namespace) -> int:
             "fleet_plot": str(out / "fleet_summary.png"),
             "warehouses": str(state / "warehouse"),
             "dagster_home": os.environ.get("DAGSTER_HOME", ""),
-            "mlflow": str(paths.mlflow_dir()),
+            "mlflow": os.environ.get("MLFLOW_TRACKING_URI") or str(paths.mlflow_dir()),
             "daemon_log": str(log),
         },
         "success": all(t["status"] == "SUCCESS" for t in times.values()),

@@ -8,7 +8,7 @@ import dagster as dg
 
 from pipeline import paths, plots
 from pipeline.control.refs import AgentRef, EnsembleRef
-from pipeline.defs.partitions import SITES
+from pipeline.defs.partitions import HEAVY_OP, SITES
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
@@ -37,6 +37,7 @@ class EnsembleConfig(dg.Config):
 @dg.asset(
     group_name="control",
     partitions_def=SITES,
+    op_tags=HEAVY_OP,
     kinds={"pytorch"},
     description="The PI-ModNNs the agent trains in: the registered model plus seeds, each "
     "through the consistency gate (TRV 0, no wrong sign, MAE under the site's threshold). "
@@ -136,6 +137,7 @@ def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: st
 @dg.asset(
     group_name="control",
     partitions_def=SITES,
+    op_tags=HEAVY_OP,
     kinds={"pytorch", "mlflow"},
     description="Soft Actor-Critic (stable-baselines3) trained inside the PI-ModNN ensemble: "
     "192-step episodes from local midnights of the train and validation spans, hybrid replay "
@@ -204,6 +206,7 @@ class EvaluationConfig(dg.Config):
 @dg.asset(
     group_name="control",
     partitions_def=SITES,
+    op_tags=HEAVY_OP,
     kinds={"energyplus", "mlflow"},
     description="The agent and the Guideline-36 baseline (economizer off and on) in closed loop "
     "on the EnergyPlus virtual site over the same held-out test days: coil, fan and electric "

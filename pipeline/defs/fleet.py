@@ -7,12 +7,17 @@ from pathlib import Path
 from typing import Any
 
 import dagster as dg
+import yaml
 
 from pipeline import paths, plots
 from pipeline.defs.io_manager import JsonIOManager
 from pipeline.defs.partitions import SITES
 from pipeline.defs.resources import MlflowResource, WarehouseResource
 
+# the executor's settings are the tested file, not a copy of it
+MULTIPROCESS = yaml.safe_load(
+    (paths.PROJECT_ROOT / "config" / "executors" / "multiprocess.yaml").read_text()
+)["execution"]["config"]
 SITE_RESULTS = ("consistency_report", "controller_evaluation", "model_residuals")
 
 
@@ -92,13 +97,7 @@ fleet_job = dg.define_asset_job(
     selection=dg.AssetSelection.groups("ingest", "model", "control", "deploy")
     - dg.AssetSelection.assets("prior_value_study", "model_guideline"),
     partitions_def=SITES,
-    executor_def=dg.multiprocess_executor.configured(
-        {
-            "max_concurrent": 2,
-            # fork a preloaded server instead of paying the imports again in every step
-            "start_method": {"forkserver": {"preload_modules": ["pipeline.definitions"]}},
-        }
-    ),
+    executor_def=dg.multiprocess_executor.configured(MULTIPROCESS),
     description="One site's chain (a partition; all but the priors study) on the multiprocess "
     "executor: the "
     "instance's run queue runs several sites at once (fleet demo, backfills).",

@@ -9,7 +9,7 @@ import pandas as pd
 
 from pipeline import paths, plots
 from pipeline.constants import STEP_SECONDS, STEPS_PER_DAY
-from pipeline.defs.partitions import SITES
+from pipeline.defs.partitions import SITES, WAREHOUSE_OP
 from pipeline.defs.resources import WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.site.units import clean_column
@@ -46,6 +46,7 @@ class RawTrendsConfig(dg.Config):
     ],
     partitions_def=SITES,
     pool="warehouse",
+    op_tags=WAREHOUSE_OP,
 )
 def raw_trends(
     context: dg.AssetExecutionContext,
@@ -145,6 +146,7 @@ def _clean_metadata(df: pd.DataFrame, parquet: Path) -> dict[str, Any]:
     kinds={"duckdb", "parquet"},
     partitions_def=SITES,
     pool="warehouse",
+    op_tags=WAREHOUSE_OP,
     description="One row per 15 minutes, SI units, UTC with local time of day, regime, gap flag "
     "(0 measured, 1 short gap filled, 2 long gap left open). DuckDB table and parquet; hands on "
     "a reference (path + sha256) that pins these exact rows for the model chain.",

@@ -17,7 +17,7 @@ import pandas as pd
 
 from pipeline import paths, plots
 from pipeline.control.refs import config_key
-from pipeline.defs.partitions import SITES
+from pipeline.defs.partitions import HEAVY_OP, SITES, WAREHOUSE_OP
 from pipeline.defs.resources import MlflowResource, WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
@@ -97,6 +97,7 @@ def _spans_table(rw: RegimeWindows) -> str:
 @dg.asset(
     group_name="model",
     partitions_def=SITES,
+    op_tags=WAREHOUSE_OP,
     kinds={"python"},
     description="Train/validation/test spans of the current regime (declared in the site file or "
     "recorded by the drift sensor), chronological, never crossing a regime boundary or a long gap.",
@@ -152,6 +153,7 @@ class ModelTrainingConfig(dg.Config):
 @dg.asset(
     group_name="model",
     partitions_def=SITES,
+    op_tags=HEAVY_OP,
     kinds={"pytorch", "mlflow"},
     description="A PI-ModNN (or an ablation variant) trained on the regime's training span with "
     "early stopping on its validation span; logged to MLflow and registered as <site>-pimodnn.",

@@ -14,6 +14,11 @@ from pipeline.defs.site_resource import SiteResource
 
 SITES = dg.DynamicPartitionsDefinition(name="sites")
 
+# op tags the executors limit within a run (config/executors/multiprocess.yaml): one step at a
+# time writes the site's warehouse, one heavy step (EnergyPlus, training, SAC) at a time
+WAREHOUSE_OP = {"thermopilot/warehouse": "1"}
+HEAVY_OP = {"thermopilot/heavy": "1"}
+
 
 def register_sites(instance: dg.DagsterInstance, names: list[str]) -> list[str]:
     """Add the sites the instance does not know yet; return those added."""

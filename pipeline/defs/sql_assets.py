@@ -4,7 +4,7 @@ code_version from the SQL text, the SQL itself as the description."""
 import dagster as dg
 
 from pipeline import sqlmodels
-from pipeline.defs.partitions import SITES
+from pipeline.defs.partitions import SITES, WAREHOUSE_OP
 from pipeline.defs.resources import WarehouseResource
 
 
@@ -18,6 +18,7 @@ def _sql_asset(model: sqlmodels.SqlModel) -> dg.AssetsDefinition:
         kinds={"duckdb", "sql"},
         partitions_def=SITES,
         pool="warehouse",
+        op_tags=WAREHOUSE_OP,
     )
     def _run(context: dg.AssetExecutionContext, duckdb: WarehouseResource) -> dg.MaterializeResult:
         with duckdb.get_connection(context.partition_key) as con:

@@ -7,7 +7,7 @@ import dagster as dg
 import pandas as pd
 
 from pipeline import paths
-from pipeline.defs.partitions import SITES
+from pipeline.defs.partitions import HEAVY_OP, SITES
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.config import CONSTRAINED_VARIANTS
@@ -74,6 +74,7 @@ def _study_metadata(result: Any, rep: dict[str, Any]) -> dict[str, Any]:
 @dg.asset(
     group_name="model",
     partitions_def=SITES,
+    op_tags=HEAVY_OP,
     kinds={"pytorch", "mlflow"},
     description="Value of prior knowledge (paper §2.2.3.3): five variants x training sizes x seeds on "
     "one fixed test span; MAE, TRV and wrong-sign fraction per run, rule importance per rule and "

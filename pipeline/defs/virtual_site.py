@@ -7,7 +7,7 @@ from typing import Any
 import dagster as dg
 
 from pipeline import paths, plots
-from pipeline.defs.partitions import SITES
+from pipeline.defs.partitions import HEAVY_OP, SITES
 from pipeline.defs.site_resource import SiteResource
 
 VIRTUAL_SITE_NAME = "virtual-office"  # [site] name of sites/virtual_office.toml
@@ -29,6 +29,7 @@ class VirtualSiteConfig(dg.Config):
     group_name="ingest",
     kinds={"energyplus", "csv"},
     partitions_def=SITES,
+    op_tags=HEAVY_OP,
     description="Raw BMS trend exports of the EnergyPlus virtual office under the "
     "Guideline-36-style baseline with excitation (long CSV: BMS point names, degF/CFM, "
     "change-of-value timestamps, noise, gaps and glitches), written to the site's landing "

@@ -262,7 +262,7 @@ class MlflowServer:
 
 
 def start_mlflow_server(
-    backend_store_uri: str, workdir: Path, *, timeout_s: float = 120.0
+    backend_store_uri: str, workdir: Path, *, timeout_s: float = 120.0, port: int | None = None
 ) -> MlflowServer:
     """`mlflow server --backend-store-uri URI --default-artifact-root workdir/artifacts` on
     127.0.0.1 and a free port (one worker); returns once /health answers. It runs in
@@ -270,7 +270,7 @@ def start_mlflow_server(
     workdir.mkdir(parents=True, exist_ok=True)
     artifacts = workdir / "artifacts"
     artifacts.mkdir(exist_ok=True)
-    port = free_port()
+    port = port or free_port()
     log = workdir / "mlflow-server.log"
     mlflow_bin = Path(sys.executable).parent / "mlflow"
     cmd = [

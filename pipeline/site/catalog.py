@@ -9,10 +9,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pipeline.paths import PROJECT_ROOT
 from pipeline.site.config import SiteConfig, SiteFileError, load_site
 
-DEFAULT_SITES_DIR = PROJECT_ROOT / "sites"
+DEFAULT_SITES_DIR = Path(__file__).resolve().parents[2] / "sites"  # the project's sites/
 DEFAULT_SITE_FILE = DEFAULT_SITES_DIR / "virtual_office.toml"
 
 
