@@ -186,3 +186,24 @@ def test_hybrid_batches_hold_the_configured_measured_share(env_zone) -> None:
     real = torch.from_numpy(measured.obs)
     from_measured = [(real == o).all(1).any().item() for o in batch.observations]
     assert sum(from_measured) >= 16
+
+
+def test_measured_transitions_skip_steps_whose_next_weather_is_missing(env_zone) -> None:
+    """A disturbance missing at k + 1 leaves a NaN in the next observation: that logged step
+    is not a transition (one NaN in the replay buffer turns the SAC actor's output to NaN)."""
+    from dataclasses import replace
+
+    from pipeline.control.episodes import logged_rows
+    from pipeline.modnn.windows import W_SLICE
+
+    _, _, _, data, _ = env_zone
+    before = logged_rows(data)
+    k = int(before[len(before) // 2])
+    features = data.features.copy()
+    features[k + 1, W_SLICE.start] = np.nan  # outdoor temperature of the next step, only
+    holed = replace(data, features=features)
+    after = logged_rows(holed)
+    assert k not in after and k + 1 not in after and len(after) == len(before) - 2
+    measured = measured_transitions(holed, R.DEFAULT)
+    for v in (measured.obs, measured.actions, measured.rewards, measured.next_obs):
+        assert np.isfinite(v).all()

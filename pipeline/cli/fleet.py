@@ -31,7 +31,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {
         "virtual_site_trends": {"config": {"days": 75, "start": "2025-05-20"}},
         "regime_windows": {"config": {"train_days": 20, "val_days": 5, "test_days": 7}},
-        "sac_agent": {"config": {"timesteps": 60_000}},
+        "sac_agent": {"config": {"timesteps": 120_000}},
         "controller_evaluation": {"config": {"days": 7}},
     },
     "full": {},
@@ -73,7 +73,7 @@ def add_parser(sub: Any) -> None:
         "--profile",
         choices=sorted(PROFILES),
         default="quick",
-        help="quick (default): 75 simulated days, 60k SAC steps, 7 evaluation days; "
+        help="quick (default): 75 simulated days, 120k SAC steps, 7 evaluation days; "
         "full: the single-site demo's settings; smoke: test-sized, with the accuracy and "
         "comfort gates opened in the site files so every asset runs",
     )
@@ -194,12 +194,30 @@ def wait(instance: Any, runs: dict[str, str], timeout_s: float, every_s: float =
         time.sleep(2.0)
 
 
+def failures(instance: Any, run_id: str) -> dict[str, str]:
+    """Failed step -> the first line of its error."""
+    out = {}
+    for record in instance.all_logs(run_id):
+        event = record.dagster_event
+        if event is not None and event.is_step_failure:
+            error = event.event_specific_data.error
+            out[str(event.step_key)] = (error.message if error else "").strip().splitlines()[0]
+    return out
+
+
 def run_times(instance: Any, run_id: str) -> dict[str, Any]:
+    """Status, times and outcome of a run. `outcome` GATED: every failure is a blocking
+    check (a gate the site's models did not pass), not an error."""
     rec = instance.get_run_record_by_id(run_id)
     start, end = rec.start_time, rec.end_time
+    status = rec.dagster_run.status.value
+    failed = failures(instance, run_id) if status == "FAILURE" else {}
+    gated = bool(failed) and all("blocking asset check failed" in m for m in failed.values())
     return {
         "run_id": run_id,
-        "status": rec.dagster_run.status.value,
+        "status": status,
+        "outcome": "GATED" if gated else status,
+        "failed_steps": failed,
         "start": start,
         "end": end,
         "seconds": round(end - start, 1) if start and end else None,
@@ -323,14 +341,15 @@ def _run_fleet(
             "mlflow": os.environ.get("MLFLOW_TRACKING_URI") or str(paths.mlflow_dir()),
             "daemon_log": str(log),
         },
-        "success": all(t["status"] == "SUCCESS" for t in times.values()),
+        # done: every site ran its chain; a site stopped by one of its gates is a result
+        "success": all(t["outcome"] in {"SUCCESS", "GATED"} for t in times.values()),
     }
     _print(result, table)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1, default=str))
     if not result["success"]:
-        failed = [k for k, t in times.items() if t["status"] != "SUCCESS"]
+        failed = [k for k, t in times.items() if t["outcome"] not in {"SUCCESS", "GATED"}]
         print(f"thermopilot fleet demo: runs not green: {', '.join(failed)}", file=sys.stderr)
         return 1
     return 0
@@ -339,7 +358,9 @@ def _run_fleet(
 def _print(result: dict[str, Any], table: Any) -> None:
     print("\n== ThermoPilot fleet demo ==")
     for name, t in result["runs"].items():
-        print(f"  {name:<24} {t['status']:<8} {t['seconds']} s  run {t['run_id']}")
+        print(f"  {name:<24} {t['outcome']:<8} {t['seconds']} s  run {t['run_id']}")
+        for step, message in t["failed_steps"].items():
+            print(f"      {step}: {message[:150]}")
     print(
         f"  sites wall {result['sites_wall_seconds']} s for "
         f"{result['sum_of_site_run_seconds']} s of site runs; all in {result['wall_seconds']} s"

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.control.envs import EnvSource
-from pipeline.control.episodes import EpisodeData, episode_data
+from pipeline.control.episodes import EpisodeData, episode_data, logged_rows
 from pipeline.control.refs import AgentRef, EnsembleRef, config_key
 from pipeline.control.reward import PRESETS, RewardTerms, term_scales
 from pipeline.control.sac import SacConfig, train_agent
@@ -116,12 +116,7 @@ def measured_term_scales(data: EpisodeData, source: EnvSource) -> dict[str, floa
     from pipeline.modnn.windows import X
 
     f, air = data.features, data.air_side
-    rows = np.arange(max(data.spans.train.start, 1), data.spans.train.stop - 1)
-    rows = rows[
-        np.isfinite(air[rows]).all(1)
-        & np.isfinite(air[rows - 1]).all(1)
-        & np.isfinite(f[rows + 1, X])
-    ]
+    rows = logged_rows(data)
     limits = data.site.actuators
     act = agent_io.from_setpoints(air[rows], limits)
     prev = agent_io.from_setpoints(air[rows - 1], limits)

@@ -113,17 +113,24 @@ class MeasuredTransitions:
     next_obs: np.ndarray
 
 
+def logged_rows(data: EpisodeData) -> np.ndarray:
+    """Rows k of the train span whose logged transition is complete: every feature at k and
+    k + 1 (the next observation holds the next step's weather too) and the air side at k and
+    k - 1 (the previous action)."""
+    rows = np.arange(max(data.spans.train.start, 1), data.spans.train.stop - 1)
+    f, air = data.features, data.air_side
+    ok = np.isfinite(f[rows]).all(1) & np.isfinite(f[rows + 1]).all(1)
+    ok &= np.isfinite(air[rows]).all(1) & np.isfinite(air[rows - 1]).all(1)
+    return rows[ok]
+
+
 def measured_transitions(data: EpisodeData, weights: RewardWeights) -> MeasuredTransitions:
     """The train span's logged steps as transitions: logged air side as actions (clipped to
     [-1, 1] as the policy's are), the measured next temperature, the same reward."""
     from pipeline.control.core import step_reward  # the one reward of the environment
 
-    lo, hi = data.spans.train.start, data.spans.train.stop - 1
-    rows = np.arange(max(lo, 1), hi)
+    rows = logged_rows(data)
     f, air = data.features, data.air_side
-    ok = np.isfinite(f[rows]).all(1) & np.isfinite(f[rows + 1, X]) & np.isfinite(air[rows]).all(1)
-    ok &= np.isfinite(air[rows - 1]).all(1)
-    rows = rows[ok]
     limits, comfort = data.site.actuators, data.site.comfort
     act = np.clip(agent_io.from_setpoints(air[rows], limits), -1.0, 1.0)
     prev = np.clip(agent_io.from_setpoints(air[rows - 1], limits), -1.0, 1.0)
