@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -31,10 +32,11 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {
         "virtual_site_trends": {"config": {"days": 75, "start": "2025-05-20"}},
         "regime_windows": {"config": {"train_days": 20, "val_days": 5, "test_days": 7}},
-        "sac_agent": {"config": {"timesteps": 120_000}},
+        # two runs share the two cores: one torch thread each (two each thrash)
+        "sac_agent": {"config": {"timesteps": 120_000, "threads": 1}},
         "controller_evaluation": {"config": {"days": 7}},
     },
-    "full": {},
+    "full": {"sac_agent": {"config": {"threads": 1}}},
     # test-sized, every asset runs (the site files open the accuracy and comfort gates)
     "smoke": {
         "virtual_site_trends": {"config": {"days": 16, "start": "2025-06-24"}},
@@ -97,6 +99,7 @@ def add_parser(sub: Any) -> None:
         "the cluster and `mlflow server` first)",
     )
     u.add_argument("--backend", choices=("sqlite", "postgres"), default="sqlite")
+    u.add_argument("--host", default="127.0.0.1", help="Dagster UI host (default 127.0.0.1)")
     u.add_argument("--port", type=int, default=3000, help="Dagster UI port (default 3000)")
     u.set_defaults(func=run_ui)
 
@@ -176,6 +179,19 @@ def launch(job: str, site: str | None, run_config: dict[str, Any], env: dict[str
     if done.returncode != 0:
         raise RuntimeError(f"dagster job launch {job} ({site}) failed:\n{done.stderr[-3000:]}")
     return run_id
+
+
+def cancel_unfinished(instance: Any, runs: dict[str, str]) -> None:
+    """Stop the runs this demo queued that have not finished (the demo was interrupted)."""
+    for name, rid in runs.items():
+        run = instance.get_run_by_id(rid)
+        if run is None or run.status.value in TERMINAL:
+            continue
+        if run.status.value in {"QUEUED", "NOT_STARTED"}:
+            instance.report_run_canceled(run, message="the fleet demo was interrupted")
+        else:
+            instance.run_launcher.terminate(rid)
+        print(f"  cancelled {name} ({rid})", file=sys.stderr)
 
 
 def wait(instance: Any, runs: dict[str, str], timeout_s: float, every_s: float = 20.0) -> None:
@@ -265,12 +281,13 @@ def backend(name: str, state: Path) -> Iterator[dict[str, str]]:
 
 
 def run_ui(args: argparse.Namespace) -> int:
+    signal.signal(signal.SIGTERM, _interrupt)
     state = paths.state_dir()
     os.environ["THERMOPILOT_SITES_DIR"] = str(state / "fleet" / "sites")
     with backend(args.backend, state) as env:
         dagster = Path(sys.executable).with_name("dagster")
-        cmd = [str(dagster), "dev", "-h", "127.0.0.1", "-p", str(args.port)]
-        print(f"Dagster UI http://127.0.0.1:{args.port} (Ctrl-C stops it)", flush=True)
+        cmd = [str(dagster), "dev", "-h", args.host, "-p", str(args.port)]
+        print(f"Dagster UI http://{args.host}:{args.port} (Ctrl-C stops it)", flush=True)
         with contextlib.suppress(KeyboardInterrupt):
             subprocess.run(
                 [*cmd, "-w", str(paths.PROJECT_ROOT / "workspace.yaml")],
@@ -292,9 +309,15 @@ def run(args: argparse.Namespace) -> int:
     specs = write_sites(args.sites, args.seed, out, OPEN_GATES if args.profile == "smoke" else "")
     os.environ["THERMOPILOT_SITES_DIR"] = str(out / "sites")
     os.environ.pop("THERMOPILOT_SITE", None)  # the fleet's folder names the sites
+    # SIGTERM as Ctrl-C: the servers, the daemon and the runs are stopped on the way out
+    signal.signal(signal.SIGTERM, _interrupt)
     with backend(args.backend, state) as backend_env:
         os.environ.update(backend_env)
         return _run_fleet(args, specs, state, out, t0)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _run_fleet(
@@ -311,12 +334,19 @@ def _run_fleet(
     register_sites(inst, names)
     config = {"ops": PROFILES[args.profile]}
     log = out / "dagster-daemon.log"
+    runs: dict[str, str] = {}
     with daemon(env, log):
         print(f"daemon started (log {log}); queueing {len(names)} fleet_job run(s)", flush=True)
-        runs = {name: launch("fleet_job", name, config, env) for name in names}
-        wait(inst, runs, args.timeout * 60)
-        summary_run = launch("fleet_summary_job", None, {}, env)
-        wait(inst, {"fleet_summary": summary_run}, 600)
+        try:
+            for name in names:
+                runs[name] = launch("fleet_job", name, config, env)
+            wait(inst, runs, args.timeout * 60)
+            runs["fleet_summary"] = launch("fleet_summary_job", None, {}, env)
+            wait(inst, {"fleet_summary": runs["fleet_summary"]}, 600)
+        except BaseException:  # interrupted or timed out: leave no run behind
+            cancel_unfinished(inst, runs)
+            raise
+    summary_run = runs.pop("fleet_summary")
     times = {name: run_times(inst, rid) for name, rid in runs.items()}
     starts = [t["start"] for t in times.values() if t["start"]]
     ends = [t["end"] for t in times.values() if t["end"]]

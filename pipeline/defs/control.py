@@ -105,6 +105,7 @@ class AgentConfig(dg.Config):
     margin_c: float | None = None
     action_support: bool | None = None
     reward: str | None = None
+    threads: int | None = None  # torch threads (default 2; 1 when runs share the cores)
     seed: int = 0
 
 
