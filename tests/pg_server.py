@@ -92,6 +92,25 @@ def fresh_databases(server: PgServer, tag: str) -> PgDatabases:
 
 
 # -- pytest fixtures ----------------------------------------------------------------------------
+# Each test module that imports a session fixture gets its own copy of it from pytest; the
+# servers are shared all the same: started once, stopped when the last copy finishes.
+_shared: dict[str, Any] = {}
+_users: dict[str, int] = {}
+
+
+def _acquire(key: str, start: Any) -> Any:
+    if key not in _shared:
+        _shared[key] = start()
+    _users[key] = _users.get(key, 0) + 1
+    return _shared[key]
+
+
+def _release(key: str) -> None:
+    _users[key] -= 1
+    if _users[key] == 0:
+        _shared.pop(key).stop()
+
+
 @pytest.fixture(scope="session")
 def pg_server() -> Iterator[PgServer]:
     try:
@@ -99,23 +118,26 @@ def pg_server() -> Iterator[PgServer]:
         _run_as()
     except PgUnavailable as e:
         pytest.skip(str(e))
-    server = start_pg_server()
+    server = _acquire("pg", start_pg_server)
     try:
         yield server
     finally:
-        server.stop()
+        _release("pg")
 
 
 @pytest.fixture(scope="session")
 def mlflow_server(
     pg_server: PgServer, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[MlflowServer]:
-    url = pg_server.create_database("mlflow")
-    server = start_mlflow_server(url, tmp_path_factory.mktemp("mlflow-server"))
+    def start() -> MlflowServer:
+        url = pg_server.create_database("mlflow")
+        return start_mlflow_server(url, tmp_path_factory.mktemp("mlflow-server"))
+
+    server = _acquire("mlflow", start)
     try:
         yield server
     finally:
-        server.stop()
+        _release("mlflow")
 
 
 @pytest.fixture
