@@ -58,6 +58,11 @@ class ModelConfig:
     alpha: float = 3.0  # on model-scaled temperatures; weights the rare HVAC-off transients
     # Share of encoder steps that see the measured (not the predicted) temperature in training.
     encoder_teacher_ratio: float = 0.5
+    # Windows whose horizon has the HVAC off (|load| < hvac_off_w) weigh 1 + hvac_off_weight x
+    # (their share of such steps) in the training loss: free-floating periods are rare in summer
+    # data, and the forecast has to extrapolate to them. 0: every window alike (the paper).
+    hvac_off_weight: float = 0.0
+    hvac_off_w: float = 50.0
     lr: float = 0.01
     epochs: int = 200
     patience: int = 10

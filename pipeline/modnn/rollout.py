@@ -2,10 +2,13 @@
 
 Why: the recurrence is 191 sequential steps of tiny ops (a 16-unit GRU, a 1-16-1 f_A), so
 PyTorch spends its time in per-op and autograd overhead, not in arithmetic. The C loop runs the
-same maths, term by term, window by window; its backward is the adjoint recursion through time,
-and the parameter gradients are reductions of those adjoints over (window, step), done here in
-a few large tensor ops. The structure (and so the monotonicity proof of model.py) is unchanged:
-the C step is the same order-preserving map, and tests/test_modnn_monotone.py runs on this path.
+same maths, term by term, window by window, the GRU's input gates included; its backward is the
+adjoint recursion through time, and it also reduces every parameter gradient over (window, step)
+itself (register-tiled small matrix products and vector sums in a fixed order, so results are
+deterministic), so PyTorch only sees the gradients of drive, mass drive and the parameters. The
+backward starts below the last non-zero output gradient (a Jacobian row i runs back from horizon
+step i only). The structure (and so the monotonicity proof of model.py) is unchanged: the C step
+is the same order-preserving map, and tests/test_modnn_monotone.py runs on this path.
 
 The library is built with the system C compiler on first use and cached by source hash under
 $THERMOPILOT_CACHE (default ~/.cache/thermopilot). Without a compiler the model falls back to the

@@ -14,7 +14,7 @@ from torch import Tensor, nn
 
 from pipeline.modnn.config import ModelConfig
 from pipeline.modnn.model import build_model
-from pipeline.modnn.windows import Scaler, Spans, X, prepare
+from pipeline.modnn.windows import Scaler, Spans, U, X, prepare
 
 
 @dataclass(frozen=True)
@@ -78,14 +78,36 @@ Progress = Callable[[EpochStats, float], None]
 EpochHook = Callable[[int, "ModelBundle"], None]
 
 
-def physics_loss(pred: Tensor, meas: Tensor, last: Tensor, alpha: float) -> Tensor:
-    """MSE(T) + alpha * mean|dT_meas - dT_pred| (paper Eq 2-4); `last` is the measured x[t0-1]."""
-    mse = torch.mean((pred - meas) ** 2)
-    if alpha == 0.0:
-        return mse
-    d_pred = torch.diff(torch.cat([last.unsqueeze(1), pred], 1), dim=1)
-    d_meas = torch.diff(torch.cat([last.unsqueeze(1), meas], 1), dim=1)
-    return mse + alpha * torch.mean(torch.abs(d_meas - d_pred))
+def physics_loss(
+    pred: Tensor, meas: Tensor, last: Tensor, alpha: float, weight: Tensor | None = None
+) -> Tensor:
+    """MSE(T) + alpha * mean|dT_meas - dT_pred| (paper Eq 2-4); `last` is the measured x[t0-1].
+    `weight` (N,) weights the windows (a weighted mean over windows); None: all alike."""
+    if weight is None:
+        mse = torch.mean((pred - meas) ** 2)
+        if alpha == 0.0:
+            return mse
+        d_pred = torch.diff(torch.cat([last.unsqueeze(1), pred], 1), dim=1)
+        d_meas = torch.diff(torch.cat([last.unsqueeze(1), meas], 1), dim=1)
+        return mse + alpha * torch.mean(torch.abs(d_meas - d_pred))
+    per = torch.mean((pred - meas) ** 2, 1)
+    if alpha != 0.0:
+        d_pred = torch.diff(torch.cat([last.unsqueeze(1), pred], 1), dim=1)
+        d_meas = torch.diff(torch.cat([last.unsqueeze(1), meas], 1), dim=1)
+        per = per + alpha * torch.mean(torch.abs(d_meas - d_pred), 1)
+    return torch.sum(per * weight) / torch.sum(weight)
+
+
+def off_weights(win: Tensor, cfg: ModelConfig, scaler: Scaler) -> Tensor | None:
+    """1 + cfg.hvac_off_weight * (share of the window's horizon inputs with the HVAC off,
+    |load| < cfg.hvac_off_w): the rare free-floating periods count more in the loss. The load
+    only weights the loss; the model never sees it outside f_B, so the sign proof is unchanged."""
+    if cfg.hvac_off_weight == 0.0:
+        return None
+    e_len = cfg.encoder_len
+    u = win[:, e_len - 1 : win.shape[1] - 1, U]
+    off = (u.abs() < scaler.load_to_model(cfg.hvac_off_w)).to(win.dtype).mean(1)
+    return 1.0 + cfg.hvac_off_weight * off
 
 
 def _targets(win: Tensor, e_len: int) -> tuple[Tensor, Tensor]:
@@ -148,6 +170,7 @@ def _fit(
     alpha = cfg.alpha if cfg.physics_loss else 0.0
     e_len = cfg.encoder_len
     y_val, last_val = _targets(val_w, e_len)
+    train_wt = off_weights(train_w, cfg, scaler)
     result = FitResult(
         ModelBundle(model, cfg, scaler), n_train_windows=len(train_w), n_val_windows=len(val_w)
     )
@@ -161,10 +184,11 @@ def _fit(
             perm = perm[: cfg.max_train_windows]
         total = 0.0
         for i in range(0, len(perm), cfg.batch_size):
-            batch = train_w[perm[i : i + cfg.batch_size]]
+            idx = perm[i : i + cfg.batch_size]
+            batch = train_w[idx]
             y, last = _targets(batch, e_len)
             pred = model(batch, teacher_ratio=cfg.encoder_teacher_ratio)
-            loss = physics_loss(pred, y, last, alpha)
+            loss = physics_loss(pred, y, last, alpha, None if train_wt is None else train_wt[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if cfg.grad_clip > 0:
