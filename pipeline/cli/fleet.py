@@ -400,4 +400,5 @@ def _print(result: dict[str, Any], table: Any) -> None:
     print("  where:")
     for k, v in result["where"].items():
         print(f"    {k:<14} {v}")
-    print("  look at it: `make ui` (Dagster UI: Assets, partitions by site; fleet_summary)")
+    ui = "make fleet-ui" if result["backend"] == "postgres" else "thermopilot fleet ui"
+    print(f"  look at it: `{ui}` (Dagster UI: Assets, partitions by site; fleet_summary)")
