@@ -154,3 +154,16 @@ def test_cli_simulate_fleet(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     # --weather is one building's; with a fleet it is refused in one line
     assert main([*argv, "--out", str(out), "--weather", "tampa"]) == 2
     assert "--weather does not apply" in capsys.readouterr().err
+
+
+def test_fan_power_follows_the_buildings_own_design_airflow() -> None:
+    """A fleet AHU sized for twice the airflow draws twice the design power at its design
+    point and the same cube law below it; the reference office's figures are unchanged."""
+    import numpy as np
+
+    from pipeline.virtual_site.report import FAN_DESIGN_M3S, FAN_DESIGN_W, fan_power_w
+
+    q = np.array([0.0, 0.14, 0.28])
+    assert np.allclose(fan_power_w(q), FAN_DESIGN_W * (q / FAN_DESIGN_M3S) ** 3)
+    big = fan_power_w(np.array([0.56, 0.28]), design_m3s=0.56)
+    assert np.allclose(big, [2 * FAN_DESIGN_W, 2 * FAN_DESIGN_W / 8])

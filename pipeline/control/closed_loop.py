@@ -32,9 +32,8 @@ from pipeline.site.config import SiteConfig
 from pipeline.virtual_site.gains import GainsConfig, OfficeGains
 from pipeline.virtual_site.report import (
     COP,
-    FAN_DESIGN_M3S,
-    FAN_DESIGN_W,
     daily_report,
+    fan_design_w,
     simulated_days,
     site_report,
 )
@@ -107,8 +106,13 @@ def smoothness(truth: pd.DataFrame, site: SiteConfig) -> float:
     return float(np.abs(np.diff(a, axis=0)).sum(axis=1).mean()) if len(a) > 1 else 0.0
 
 
+def fan_design_m3s(site: SiteConfig) -> float:
+    """The AHU's design airflow: the site's maximum supply airflow (fan power scales with it)."""
+    return site.actuators.supply_airflow_max_m3s
+
+
 def kpis(truth: pd.DataFrame, site: SiteConfig) -> dict[str, Any]:
-    rep = site_report(truth)
+    rep = site_report(truth, fan_design_m3s(site))
     out = {k: rep[k] for k in KPI_KEYS}
     out["smoothness"] = round(smoothness(truth, site), 4)
     out["tdis_kh"] = round(rep["comfort_violation_ch_per_day"] * rep["days"], 3)
@@ -237,7 +241,7 @@ def evaluate_agent(
         if name != "baseline_economizer"
     }
     a, b, e = k["agent"], k["baseline"], k["baseline_economizer"]
-    per_day = _per_day(runs)
+    per_day = _per_day(runs, fan_design_m3s(site))
     return {
         "days": plan.days,
         "dates": plan.dates,
@@ -260,13 +264,17 @@ def evaluate_agent(
         "model_gap": {"in_model": in_model, "on_site": {n: k[n] for n in in_model}},
         "generalisation": generalisation(runs, site, train_range_c),
         "per_day": per_day,
-        "assumptions": {"fan_design_w": FAN_DESIGN_W, "fan_design_m3s": FAN_DESIGN_M3S, "cop": COP},
+        "assumptions": {
+            "fan_design_w": round(fan_design_w(fan_design_m3s(site)), 2),
+            "fan_design_m3s": fan_design_m3s(site),
+            "cop": COP,
+        },
         "steps_per_day": STEPS_PER_DAY,
     }
 
 
-def _per_day(runs: dict[str, pd.DataFrame]) -> list[dict[str, Any]]:
-    daily = {name: daily_report(df) for name, df in runs.items()}
+def _per_day(runs: dict[str, pd.DataFrame], fan_m3s: float) -> list[dict[str, Any]]:
+    daily = {name: daily_report(df, fan_m3s) for name, df in runs.items()}
     out = []
     for i, a in enumerate(daily["agent"]):
         row: dict[str, Any] = {"date": a["date"]}

@@ -19,12 +19,20 @@ FAN_DESIGN_M3S = 0.28
 COP = 3.0  # coil heat delivered per unit of electricity, heating and cooling alike
 
 
-def fan_power_w(supply_airflow_m3s: np.ndarray) -> np.ndarray:
-    """Fan affinity (cube) law from the stated design point."""
-    return FAN_DESIGN_W * (np.asarray(supply_airflow_m3s, float) / FAN_DESIGN_M3S) ** 3
+def fan_design_w(design_m3s: float = FAN_DESIGN_M3S) -> float:
+    """Design fan power of an AHU sized for `design_m3s`: the same pressure and efficiency as
+    the reference office's, so the power scales with the design airflow."""
+    return FAN_DESIGN_W * design_m3s / FAN_DESIGN_M3S
 
 
-def _summary(df: pd.DataFrame) -> dict[str, Any]:
+def fan_power_w(supply_airflow_m3s: np.ndarray, design_m3s: float = FAN_DESIGN_M3S) -> np.ndarray:
+    """Fan affinity (cube) law from the design point (the reference office's by default; a
+    fleet building passes its own maximum supply airflow)."""
+    q = np.asarray(supply_airflow_m3s, float)
+    return fan_design_w(design_m3s) * (q / design_m3s) ** 3
+
+
+def _summary(df: pd.DataFrame, fan_design_m3s: float = FAN_DESIGN_M3S) -> dict[str, Any]:
     t = df["zone_temp_c"].to_numpy()
     low, high = df["low_c"].to_numpy(), df["high_c"].to_numpy()
     violation = np.maximum(low - t, 0.0) + np.maximum(t - high, 0.0)  # degC outside bounds
@@ -34,7 +42,8 @@ def _summary(df: pd.DataFrame) -> dict[str, Any]:
     heating_kwh = float(np.clip(coil, 0, None).sum() * STEP_HOURS / 1000.0)
     cooling_kwh = float(-np.clip(coil, None, 0).sum() * STEP_HOURS / 1000.0)
     fan_hours = float((df["supply_airflow_m3s"].to_numpy() > 0).sum() * STEP_HOURS)
-    fan_kwh = float(fan_power_w(df["supply_airflow_m3s"].to_numpy()).sum() * STEP_HOURS / 1000.0)
+    fan = fan_power_w(df["supply_airflow_m3s"].to_numpy(), fan_design_m3s)
+    fan_kwh = float(fan.sum() * STEP_HOURS / 1000.0)
     return {
         "days": round(days, 2),
         "comfort_violation_ch_per_day": round(float(violation.sum() * STEP_HOURS / days), 4),
@@ -58,12 +67,13 @@ def _summary(df: pd.DataFrame) -> dict[str, Any]:
     }
 
 
-def site_report(truth: pd.DataFrame) -> dict[str, Any]:
+def site_report(truth: pd.DataFrame, fan_design_m3s: float = FAN_DESIGN_M3S) -> dict[str, Any]:
     """Whole-span figures plus one entry per calendar month (local time)."""
-    report = _summary(truth)
+    report = _summary(truth, fan_design_m3s)
     month = truth["local_time"].map(lambda t: f"{t.year:04d}-{t.month:02d}")
     report["months"] = [
-        {"month": m, **_summary(part)} for m, part in truth.groupby(month.to_numpy(), sort=True)
+        {"month": m, **_summary(part, fan_design_m3s)}
+        for m, part in truth.groupby(month.to_numpy(), sort=True)
     ]
     return report
 
@@ -76,10 +86,14 @@ def simulated_days(truth: pd.DataFrame) -> np.ndarray:
     return np.repeat(first.to_numpy(), STEPS_PER_DAY)[: len(truth)]
 
 
-def daily_report(truth: pd.DataFrame) -> list[dict[str, Any]]:
+def daily_report(
+    truth: pd.DataFrame, fan_design_m3s: float = FAN_DESIGN_M3S
+) -> list[dict[str, Any]]:
     """The same figures per simulated day."""
     day = simulated_days(truth)
-    return [{"date": d, **_summary(part)} for d, part in truth.groupby(day, sort=True)]
+    return [
+        {"date": d, **_summary(part, fan_design_m3s)} for d, part in truth.groupby(day, sort=True)
+    ]
 
 
 def report_markdown(report: dict[str, Any]) -> str:
