@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from pipeline.consistency.gate import consistency_failures
 from pipeline.control.envs import EnvSource
 from pipeline.control.episodes import EpisodeData, episode_data, logged_rows
 from pipeline.control.refs import AgentRef, EnsembleRef, config_key
@@ -28,15 +29,8 @@ Report = Callable[[str], None]
 
 
 def gate(metrics: dict[str, Any], mae_threshold_c: float) -> list[str]:
-    """Why a model may not drive an agent (empty: it may): the consistency report's checks."""
-    why = []
-    if metrics.get("trv_ch", 0) != 0:
-        why.append(f"TRV {metrics['trv_ch']:.3g} degC*h")
-    if metrics.get("wrong_sign_fraction") not in (0, 0.0, None):
-        why.append(f"wrong sign {metrics['wrong_sign_fraction']:.2%}")
-    if metrics.get("mae_c", 0) > mae_threshold_c:
-        why.append(f"MAE {metrics['mae_c']:.3f} > {mae_threshold_c} degC")
-    return why
+    """Why a model may not drive an agent (empty: it may): the consistency rule."""
+    return consistency_failures(metrics, mae_threshold_c)
 
 
 def build_ensemble(

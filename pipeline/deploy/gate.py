@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from pipeline.consistency.gate import consistency_failures
+
 GATES = ("consistency", "closed_loop", "bundle")
 
 
@@ -22,13 +24,7 @@ class GateResult:
 
 
 def consistency_gate(report: dict[str, Any], mae_threshold_c: float) -> GateResult:
-    why = []
-    if report["trv_ch"] != 0:
-        why.append(f"TRV {report['trv_ch']:.3g} degC*h (must be 0)")
-    if report["wrong_sign_fraction"] not in (0, 0.0):
-        why.append(f"wrong sign of dT/du in {report['wrong_sign_fraction']:.2%}")
-    if report["mae_c"] > mae_threshold_c:
-        why.append(f"MAE {report['mae_c']:.3f} > {mae_threshold_c} degC")
+    why = consistency_failures(report, mae_threshold_c)
     nums = {k: float(report[k]) for k in ("trv_ch", "wrong_sign_fraction", "mae_c")}
     return GateResult("consistency", not why, why, nums | {"mae_threshold_c": mae_threshold_c})
 
