@@ -8,25 +8,19 @@ import dagster as dg
 
 from pipeline import paths, plots
 from pipeline.control.refs import AgentRef, EnsembleRef
+from pipeline.defs.handoff import clean_frame
 from pipeline.defs.partitions import HEAVY_OP, SITES
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
 from pipeline.modnn.windows import RegimeWindows
-from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+from pipeline.trends.clean_table import CleanTable
 
 
 def _control_dir(site: str, *parts: str) -> Path:
     p = paths.state_dir().joinpath("control", site, *parts)
     p.mkdir(parents=True, exist_ok=True)
     return p
-
-
-def _clean(table: CleanTable) -> Any:
-    try:
-        return table.load()
-    except CleanTableChanged as e:
-        raise dg.Failure(str(e)) from e
 
 
 class EnsembleConfig(dg.Config):
@@ -63,7 +57,7 @@ def pimodnn_ensemble(
             "no agent is trained in it (set allow_failed_model to override)"
         )
     ens = build_ensemble(
-        _clean(clean_15min),
+        clean_frame(clean_15min),
         regime_windows.spans,
         cfg,
         pimodnn_model.bundle_dir,
@@ -157,7 +151,7 @@ def sac_agent(
 
     cfg = sac_config(config)
     ref = build_agent(
-        _clean(clean_15min),
+        clean_frame(clean_15min),
         regime_windows.spans,
         site.load(context.partition_key),
         pimodnn_ensemble,
@@ -229,7 +223,7 @@ def controller_evaluation(
 
     cfg = site.load(context.partition_key)
     out, md, cached = evaluate_state(
-        _clean(clean_15min),
+        clean_frame(clean_15min),
         regime_windows,
         cfg,
         pimodnn_ensemble,

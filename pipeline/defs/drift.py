@@ -18,11 +18,12 @@ from zoneinfo import ZoneInfo
 import dagster as dg
 
 from pipeline import paths
+from pipeline.defs.handoff import clean_frame
 from pipeline.defs.partitions import SITES
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
 from pipeline.modnn.windows import RegimeWindows
-from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+from pipeline.trends.clean_table import CleanTable
 
 
 @dg.asset(
@@ -46,10 +47,7 @@ def model_residuals(
     from pipeline.modnn.io import load_bundle
 
     cfg = site.load(context.partition_key)
-    try:
-        clean = clean_15min.load()
-    except CleanTableChanged as e:
-        raise dg.Failure(str(e)) from e
+    clean = clean_frame(clean_15min)
     bundle = load_bundle(pimodnn_model.bundle_dir)
     tz, enc = cfg.site.timezone, bundle.config.encoder_len
     spans = regime_windows.spans

@@ -9,12 +9,13 @@ import pandas as pd
 
 from pipeline import paths, plots
 from pipeline.constants import STEP_SECONDS, STEPS_PER_DAY
+from pipeline.defs.handoff import clean_frame
 from pipeline.defs.partitions import SITES, WAREHOUSE_OP
 from pipeline.defs.resources import WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.site.units import clean_column
 from pipeline.trends import ingest
-from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+from pipeline.trends.clean_table import CleanTable
 from pipeline.trends.plots import clean_overview_png
 
 RAW_SUFFIXES = {".csv", ".txt", ".tsv", ".parquet"}
@@ -165,18 +166,11 @@ def clean_15min(
     return dg.Output(CleanTable.of(cfg.site.name, parquet, df), metadata=metadata)
 
 
-def _frame(table: CleanTable) -> pd.DataFrame:
-    try:
-        return table.load()
-    except CleanTableChanged as e:
-        raise dg.Failure(str(e)) from e
-
-
 @dg.asset_check(
     asset=clean_15min, blocking=True, description="Timestamps unique and exactly 15 minutes apart."
 )
 def clean_15min_regular(clean_15min: CleanTable) -> dg.AssetCheckResult:
-    df = _frame(clean_15min)
+    df = clean_frame(clean_15min)
     steps = pd.to_datetime(df["ts_utc"], utc=True).diff().dropna().dt.total_seconds()
     dup = int(df["ts_utc"].duplicated().sum())
     irregular = int((steps != STEP_SECONDS).sum())
@@ -190,7 +184,7 @@ def clean_15min_regular(clean_15min: CleanTable) -> dg.AssetCheckResult:
     asset=clean_15min, blocking=True, description="Every value within its role's plausible range."
 )
 def clean_15min_ranges(clean_15min: CleanTable, site: SiteResource) -> dg.AssetCheckResult:
-    df = _frame(clean_15min)
+    df = clean_frame(clean_15min)
     cfg = site.load(clean_15min.site)
     bad: dict[str, int] = {}
     for role in cfg.points:
@@ -209,7 +203,7 @@ def clean_15min_ranges(clean_15min: CleanTable, site: SiteResource) -> dg.AssetC
     description="Share of steps with a value, per point, above the site's minimum.",
 )
 def clean_15min_coverage(clean_15min: CleanTable, site: SiteResource) -> dg.AssetCheckResult:
-    df = _frame(clean_15min)
+    df = clean_frame(clean_15min)
     cfg = site.load(clean_15min.site)
     coverage = {k: round(v, 4) for k, v in ingest.coverage_by_point(df).items()}
     low = {k: v for k, v in coverage.items() if v < cfg.cleaning.min_coverage}

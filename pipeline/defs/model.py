@@ -17,12 +17,13 @@ import pandas as pd
 
 from pipeline import paths, plots
 from pipeline.control.refs import config_key
+from pipeline.defs.handoff import clean_frame
 from pipeline.defs.partitions import HEAVY_OP, SITES, WAREHOUSE_OP
 from pipeline.defs.resources import MlflowResource, WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
 from pipeline.modnn.windows import RegimeWindows
-from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+from pipeline.trends.clean_table import CleanTable
 
 REPORT_METRICS = (
     "mae_c",
@@ -38,13 +39,6 @@ def _model_dir(site_name: str) -> Path:
     p = paths.state_dir() / "models" / site_name
     p.mkdir(parents=True, exist_ok=True)
     return p
-
-
-def _load_clean(table: CleanTable) -> pd.DataFrame:
-    try:
-        return table.load()
-    except CleanTableChanged as e:
-        raise dg.Failure(str(e)) from e
 
 
 class RegimeWindowsConfig(dg.Config):
@@ -112,7 +106,7 @@ def regime_windows(
     from pipeline.modnn.timeline import timeline_png
     from pipeline.modnn.windows import split_spans, window_starts
 
-    clean = _relabel(_load_clean(clean_15min), config, site.load(context.partition_key), duckdb)
+    clean = _relabel(clean_frame(clean_15min), config, site.load(context.partition_key), duckdb)
     regime = config.regime or str(clean["regime"].iloc[-1])
     try:
         spans = split_spans(
@@ -169,7 +163,7 @@ def pimodnn_model(
 
     if regime_windows.clean_sha256 != clean_15min.sha256:
         raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
-    clean = _load_clean(clean_15min)
+    clean = clean_frame(clean_15min)
     model_cfg = _model_config(config)
     site = regime_windows.site
     key = config_key(model_cfg.to_dict(), regime_windows.spans.to_dict(), clean_15min.sha256)
@@ -310,7 +304,7 @@ def consistency_report(
     from pipeline.modnn.io import load_bundle
 
     cfg = site.load(context.partition_key)
-    clean = _load_clean(clean_15min)
+    clean = clean_frame(clean_15min)
     bundle = load_bundle(pimodnn_model.bundle_dir)
     ev = evaluate_full(bundle, clean, regime_windows.spans, cfg.model.load_levels_kw)
     out_dir = _model_dir(regime_windows.site) / "report"

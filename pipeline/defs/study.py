@@ -7,11 +7,12 @@ import dagster as dg
 import pandas as pd
 
 from pipeline import paths
+from pipeline.defs.handoff import clean_frame
 from pipeline.defs.partitions import HEAVY_OP, SITES
 from pipeline.defs.resources import MlflowResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.config import CONSTRAINED_VARIANTS
-from pipeline.trends.clean_table import CleanTable, CleanTableChanged
+from pipeline.trends.clean_table import CleanTable
 
 
 class StudyConfig(dg.Config):
@@ -92,10 +93,7 @@ def prior_value_study(
 
     cfg = site.load(context.partition_key)
     grid = _grid(config, cfg)
-    try:
-        clean = clean_15min.load()
-    except CleanTableChanged as e:
-        raise dg.Failure(str(e)) from e
+    clean = clean_frame(clean_15min)
     regime = config.regime or str(clean["regime"].iloc[-1])
     clean = clean[clean["regime"].astype(str) == regime].reset_index(drop=True)
     study_dir = paths.state_dir() / "study" / clean_15min.site
