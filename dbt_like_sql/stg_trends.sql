@@ -3,7 +3,8 @@
 -- A view: raw_trends already holds one reading per (site, role, instant), or identical
 -- repeats of it (overlapping exports that agree); conflicting readings were settled at ingest
 -- (pipeline/trends/conflicts.py), so there is nothing left to choose here.
--- `series` numbers each (site, role) for the integer sort key of trends_resampled.
+-- `series` numbers each (site, role) for the integer sort key of trends_resampled;
+-- `ingest_seq` is the file, `next_ts` the role's next sample in that file (NULL: its last).
 select
     s.site,
     s.role,
@@ -11,7 +12,9 @@ select
     p.kind,
     p.max_hold_s,
     p.max_fill_s,
+    s.ingest_seq,
     s.ts_utc,
+    s.next_ts,
     s.value
 from {{ ref('raw_trends') }} as s
 join (

@@ -4,19 +4,39 @@
 --   analog points: time-weighted mean of the held values over the bin;
 --   cov points (counts, states): sample-and-hold, the value in force at the bin's start
 --   (or the first one inside the bin when nothing held at its start).
--- Times are integer milliseconds and the next sample is found by one sort on a single
--- integer key, series * 2^52 + (ms + 2^50), which is several times faster than a window
--- partitioned by strings. An identical repeat of an instant holds for zero time.
-with series as (
+-- Times are integer milliseconds. The next sample of a point:
+--   - in a file whose span (for that point) overlaps no other file's, it is the file's own
+--     next sample (next_ts, found at ingest), and after the file's last sample the first
+--     sample of the next file: no sort of every sample here;
+--   - where files overlap (repeats, corrections), one sort of those samples on a single
+--     integer key, series * 2^52 + (ms + 2^50). An identical repeat of an instant holds for
+--     zero time.
+-- Exact and order-independent: the time-weighted sums are DECIMAL (integer arithmetic), so
+-- the table is bit for bit the same on any number of threads.
+with files as (
     select
         series,
+        ingest_seq,
         any_value(site) as site,
         any_value(role) as role,
         any_value(kind) as kind,
         any_value(max_hold_s) * 1000 as max_hold_ms,
         any_value(max_fill_s) as max_fill_s,
-        max(epoch_ms(ts_utc)) as t_last
+        min(epoch_ms(ts_utc)) as f0,
+        max(epoch_ms(ts_utc)) as f1
     from {{ ref('stg_trends') }}
+    group by series, ingest_seq
+),
+series as (
+    select
+        series,
+        any_value(site) as site,
+        any_value(role) as role,
+        any_value(kind) as kind,
+        any_value(max_hold_ms) as max_hold_ms,
+        any_value(max_fill_s) as max_fill_s,
+        max(f1) as t_last
+    from files
     group by series
 ),
 ends as (
@@ -25,20 +45,68 @@ ends as (
 holds as (
     select s.series, s.max_hold_ms, e.t_end from series as s join ends as e using (site)
 ),
-keyed as (
-    select series * 4503599627370496 + epoch_ms(ts_utc) + 1125899906842624 as k, value
-    from {{ ref('stg_trends') }}
+-- files of a point whose spans overlap (sharing an instant counts) form one cluster
+opened as (
+    select
+        series,
+        ingest_seq,
+        f0,
+        coalesce(f0 > max(f1) over (partition by series order by f0, ingest_seq
+                                    rows between unbounded preceding and 1 preceding),
+                 true) as opens
+    from files
 ),
-samples as (
+numbered as (
+    select
+        *,
+        sum(opens::int) over (partition by series order by f0, ingest_seq
+                              rows between unbounded preceding and current row) as cluster
+    from opened
+),
+clusters as (
+    select
+        series,
+        cluster,
+        count(*) as n_files,
+        lead(min(f0)) over (partition by series order by cluster) as next_start
+    from numbered
+    group by series, cluster
+),
+file_clusters as (
+    select n.series, n.ingest_seq, c.n_files, c.next_start
+    from numbered as n
+    join clusters as c using (series, cluster)
+),
+alone as (
+    select
+        s.series,
+        epoch_ms(s.ts_utc) as t0,
+        s.value,
+        coalesce(epoch_ms(s.next_ts), f.next_start) as t_next
+    from {{ ref('stg_trends') }} as s
+    join file_clusters as f using (series, ingest_seq)
+    where f.n_files = 1
+),
+keyed as (
+    select
+        s.series * 4503599627370496 + epoch_ms(s.ts_utc) + 1125899906842624 as k,
+        s.value,
+        f.next_start
+    from {{ ref('stg_trends') }} as s
+    join file_clusters as f using (series, ingest_seq)
+    where f.n_files > 1
+),
+overlapping as (
     select
         k // 4503599627370496 as series,
         k % 4503599627370496 - 1125899906842624 as t0,
         value,
         case when k_next // 4503599627370496 = k // 4503599627370496
-             then k_next % 4503599627370496 - 1125899906842624 end as t_next
-    from (select k, value, lead(k) over (order by k) as k_next from keyed)
+             then least(k_next % 4503599627370496 - 1125899906842624, next_start)
+             else next_start end as t_next
+    from (select k, value, next_start, lead(k) over (order by k) as k_next from keyed)
 ),
-held as materialized (
+held as (
     select
         s.series,
         s.t0,
@@ -46,30 +114,43 @@ held as materialized (
         least(coalesce(s.t_next, greatest(h.t_end, s.t0 + {{ var('step_ms') }})),
               s.t0 + h.max_hold_ms) as t1,
         s.t0 - ((s.t0 % {{ var('step_ms') }}) + {{ var('step_ms') }}) % {{ var('step_ms') }} as bin0
-    from samples as s
+    from (select * from alone union all select * from overlapping) as s
     join holds as h using (series)
 ),
-pieces as (
-    -- most samples of a fast log end inside their own bin: one piece, no range to unnest
-    select series, bin0 as bin, t0, value, t1 - t0 as overlap_ms
+-- the part of each hold inside its own bin; holds of a point do not overlap, so at most
+-- the bin's last hold reaches into later bins (carried below)
+own as (
+    select
+        series,
+        bin0 as bin,
+        arg_min(value, t0) as first_held,
+        sum((value * (least(t1, bin0 + {{ var('step_ms') }}) - t0))::decimal(38, 10)) as vt,
+        sum(least(t1, bin0 + {{ var('step_ms') }}) - t0) as dt,
+        max(t1) as t1_last,
+        arg_max(value, t1) as v_last
     from held
-    where t1 <= bin0 + {{ var('step_ms') }}
-    union all
-    select series, bin, t0, value,
-           least(t1, bin + {{ var('step_ms') }}) - greatest(t0, bin) as overlap_ms
-    from held, unnest(range(bin0, t1, {{ var('step_ms') }})) as b(bin)
-    where t1 > bin0 + {{ var('step_ms') }}
+    where t1 > t0
+    group by series, bin0
+),
+carried as (
+    select series, bin, v_last as value, least(t1_last, bin + {{ var('step_ms') }}) - bin as dt
+    from (
+        select series, v_last, t1_last,
+               unnest(range(bin + {{ var('step_ms') }}, t1_last, {{ var('step_ms') }})) as bin
+        from own
+        where t1_last > bin + {{ var('step_ms') }}
+    )
 ),
 binned as (
     select
-        series,
-        bin,
-        arg_min(value, t0) as first_held,
-        sum(value * overlap_ms) / sum(overlap_ms) as mean,
-        sum(overlap_ms) / {{ var('step_ms') }}.0 as coverage
-    from pieces
-    where overlap_ms > 0
-    group by series, bin
+        coalesce(o.series, c.series) as series,
+        coalesce(o.bin, c.bin) as bin,
+        coalesce(c.value, o.first_held) as first_held,
+        (coalesce(o.vt, 0) + coalesce((c.value * c.dt)::decimal(38, 10), 0))::double
+            / (coalesce(o.dt, 0) + coalesce(c.dt, 0)) as mean,
+        (coalesce(o.dt, 0) + coalesce(c.dt, 0)) / {{ var('step_ms') }}.0 as coverage
+    from own as o
+    full join carried as c on o.series = c.series and o.bin = c.bin
 )
 select
     a.site,

@@ -95,10 +95,10 @@ def execution_order(models: dict[str, SqlModel]) -> list[str]:
 
 @contextlib.contextmanager
 def deterministic(con: Any) -> Iterator[None]:
-    """One DuckDB thread while the models compute: parallel aggregates add floats in an order
-    that varies from run to run (three identical builds of the virtual site's clean table gave
-    two different results), and the clean table's content hash, which the fits and the study
-    cache on, must not."""
+    """One DuckDB thread inside the block. The models no longer need it: their only
+    order-dependent step, the time-weighted sums of trends_resampled, adds DECIMALs (integer
+    arithmetic), so any thread count gives the same table bit for bit. Kept for SQL that adds
+    floats in parallel aggregates and must repeat exactly."""
     prev = int(con.execute("select current_setting('threads')").fetchone()[0])
     con.execute("SET threads TO 1")
     try:
@@ -109,8 +109,7 @@ def deterministic(con: Any) -> Iterator[None]:
 
 def run_model(con: Any, model: SqlModel) -> int:
     """Materialise one model as a table or view; return its row count."""
-    with deterministic(con):
-        return _run_model(con, model)
+    return _run_model(con, model)
 
 
 def _run_model(con: Any, model: SqlModel) -> int:

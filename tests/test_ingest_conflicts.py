@@ -10,10 +10,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from pipeline.paths import warehouse_path
 from pipeline.trends import ingest
 from tests.trend_files import WIDE_SITE, run_cli, wide_frame, with_trends, write_site, write_wide
 
 BASE = WIDE_SITE.format(zone_unit="degF", extra_trends="")
+SITE_NAME = "test-wide"  # the CLI keeps each site in its own warehouse
 NEWEST = with_trends(BASE, 'on_conflict = "newest_file"')
 STEP = 10  # the line of each file that the correction changes (a 15-minute step)
 
@@ -109,7 +111,7 @@ def test_a_correction_ingested_later_moves_the_earlier_reading_to_quarantine(
     _run(tmp_path, BASE, a)
     summary = _run(tmp_path, BASE, a_corrected)
     assert summary["files"][0]["quarantine_reasons"] == {"duplicate_conflict": 1}
-    with ingest.connect() as con:
+    with ingest.connect(warehouse_path(SITE_NAME)) as con:
         rows = con.execute(
             "select source_path, line, reason, conflict_with, raw_value from quarantine order by source_path"
         ).fetchall()
@@ -141,6 +143,6 @@ def test_conflicts_within_a_file_name_the_other_lines(tmp_path: Path) -> None:
     dup["ZN-T"] = "99"
     summary = _run(tmp_path, BASE, write_wide(tmp_path, pd.concat([df, dup])))
     assert summary["quarantine_reasons"] == {"duplicate_conflict": 2}
-    with ingest.connect() as con:
+    with ingest.connect(warehouse_path(SITE_NAME)) as con:
         rows = con.execute("select line, conflict_with from quarantine order by line").fetchall()
     assert rows == [(5, "lines 5, 10"), (10, "lines 5, 10")]

@@ -9,10 +9,13 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from pipeline.paths import warehouse_path
 from pipeline.site.config import load_site
 from pipeline.trends import ingest
 from tests.dagster_sites import instance_with_sites
 from tests.trend_files import WIDE_SITE, run_cli, wide_frame, with_points, write_site, write_wide
+
+SITE_NAME = "test-wide"  # the CLI keeps each site in its own warehouse
 
 BASE = WIDE_SITE.format(zone_unit="degF", extra_trends="")
 
@@ -69,7 +72,8 @@ def test_a_file_all_quarantined_by_a_wrong_unit_comes_back_when_the_unit_is_fixe
     rc, _, _, summary = _ingest(tmp_path, BASE, f)  # no deletion of anything in between
     assert rc == 0 and summary["rows_kept"] == 96 and summary["quarantine_reasons"] == {}
     assert _clean(isolated_state)["zone_temp_c"].iloc[0] == pytest.approx((72 - 32) * 5 / 9)
-    with ingest.connect() as con:  # the first derivation's quarantine is gone with it
+    # the first derivation's quarantine is gone with it
+    with ingest.connect(warehouse_path(SITE_NAME)) as con:
         assert con.execute("select count(*) from quarantine").fetchone()[0] == 0
 
 

@@ -23,6 +23,7 @@ from typing import Any
 from pipeline.site.config import SiteConfig
 from pipeline.site.units import SI_AFFINE
 from pipeline.trends.timestamps import sql_str
+from pipeline.trends.warehouse import set_next_ts
 
 
 @dataclass
@@ -155,4 +156,8 @@ def _move_losers(con: Any, site: SiteConfig) -> None:
         "delete from raw_trends using _losers l "
         "where raw_trends.site = ? and raw_trends.ingest_seq = l.seq and raw_trends.line = l.line",
         [site.site.name],
+    )
+    # a file that lost records: each remaining sample's next one in that file again
+    set_next_ts(
+        con, "site = ? and ingest_seq in (select distinct seq from _losers)", [site.site.name]
     )

@@ -263,7 +263,10 @@ def _derive(
     """Stage one file, write its samples and quarantined records, archive it, record it."""
     name = site.site.name
     staged = stage.stage(con, p.src, site, now)
-    con.execute(f"insert into raw_trends {stage.samples_sql(staged, name, p.seq)}")
+    con.execute(
+        f"insert into raw_trends ({stage.RAW_TRENDS_COLUMNS}) "
+        f"{stage.samples_sql(staged, name, p.seq)}"
+    )
     con.execute(f"insert into quarantine {stage.quarantine_sql(staged, name, p.source_path)}")
     stage.drop(con)
     if p.new:
@@ -358,11 +361,10 @@ def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFram
     """Run the SQL models (unless Dagster already did) and assemble clean_15min for a site."""
     if run_sql:
         sqlmodels.run_models(con)
-    with sqlmodels.deterministic(con):  # the models may be views: they compute here
-        df = con.execute(
-            "select * exclude (site) from trends_15min where site = ? order by ts_utc",
-            [site.site.name],
-        ).df()
+    df = con.execute(
+        "select * exclude (site) from trends_15min where site = ? order by ts_utc",
+        [site.site.name],
+    ).df()
     if df.empty:
         raise ValueError(f"site {site.site.name!r}: no clean data ({_why_no_data(con, site)})")
     df["ts_utc"] = pd.to_datetime(df["ts_utc"], utc=True)

@@ -65,6 +65,7 @@ class Staged:
     reasons: dict[str, int]
     points_found: list[str]
     points_missing: list[str]  # mapped points this file has no column (or no record) for
+    sparse: tuple[int, ...] = ()  # wide cells with their own next-reading column n{i}
 
     @property
     def rows_quarantined(self) -> int:
@@ -74,6 +75,7 @@ class Staged:
 def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = None) -> Staged:
     """Read and validate `src` into _rec and _staged (temp tables of `con`)."""
     shape = site.trends.shape
+    wide = shape == "wide"
     cells = _cells(src, site)
     _create_rec(con, src, site, cells)
     _require_timestamps(con, src, site)
@@ -82,10 +84,18 @@ def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = No
     ]
     base, changes = tsql.transitions(site.site.timezone, years)
     now = now if now is not None else pd.Timestamp.now(tz="UTC")
-    con.execute(_staged_sql(src, site, cells, base, changes, now))
+    con.execute(_checked_sql(src, site, cells, base, changes, now))
+    con.execute(_staged_sql(site, cells, wide))
+    if con.execute("select count(*) from _staged where dup").fetchone()[0]:
+        con.execute(_duplicates_sql(cells, wide))
+        con.execute(_next_sql("n", wide))  # the next kept record, now that repeats are settled
     counts = dict(con.execute("select reason, count(*) from _staged group by reason").fetchall())
     rows_in = int(sum(counts.values()))
     kept = int(counts.pop(None, 0))
+    sparse = _sparse_cells(con, cells, kept) if wide else ()
+    for i in sparse:  # a cell some kept records leave empty: its own next reading
+        con.execute(f"alter table _staged add column n{i} timestamptz")
+        con.execute(_next_sql(f"n{i}", wide, f"s{i} is not null"))
     found, missing = _points(con, site, cells, src)
     return Staged(
         src,
@@ -96,12 +106,26 @@ def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = No
         dict(sorted(counts.items(), key=lambda kv: -kv[1])),
         found,
         missing,
+        sparse,
     )
+
+
+def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
+    """Wide cells that some kept records leave empty (multi-rate exports)."""
+    if not cells:
+        return ()
+    counts = con.execute(
+        "select "
+        + ", ".join(f"count(s{c.i}) filter (where reason is null)" for c in cells)
+        + " from _staged"
+    ).fetchone()
+    return tuple(c.i for c, n in zip(cells, counts, strict=True) if int(n) < kept)
 
 
 def drop(con: Any) -> None:
     con.execute(
-        "drop table if exists _staged; drop table if exists _rec; drop table if exists _empty"
+        "drop table if exists _staged; drop table if exists _checked; drop view if exists _rec; "
+        "drop table if exists _read; drop table if exists _empty"
     )
 
 
@@ -194,7 +218,7 @@ def _time_sql(src: Source, site: SiteConfig, guessed: str | None) -> tuple[str, 
         if kind.startswith(("TIMESTAMP", "DATE")):
             typed = f"cast({ident(name)} as timestamp) as typed_ts"
             return raw, typed, "typed_ts", "null::timestamptz"
-    naive, utc = tsql.parse_sql("trim(raw_ts)", site.trends.time_format, guessed)
+    naive, utc = tsql.parse_sql("tts", site.trends.time_format, guessed)
     return raw, "null as typed_ts", naive, utc
 
 
@@ -217,21 +241,34 @@ def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> N
     raw, typed, naive, utc = _time_sql(src, site, _guess(con, src, site))
     every = [raw] + [_col(src, c) for c in _columns(src, site) if _col(src, c) != raw]
     blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
+    # nearly every record starts with a visible character: only the others are looked at whole
+    blank = f"case when ascii({raw}) > 32 then false else {blank} end"
+    # read in parallel, in file order: a record's number is its row id (a row_number() window
+    # would read the file on one thread); blank records are kept here and skipped by _rec
     sql = f"""
-        create or replace temp table _rec as
-        select rec, raw_ts, {naive} as naive, {utc} as utc_off,
-               * exclude (rec, raw_ts, typed_ts, blank)
+        create or replace temp table _read as
+        select raw_ts, {naive} as naive, {utc} as utc_off, * exclude (raw_ts, tts, typed_ts)
         from (
-            select row_number() over () as rec, {raw} as raw_ts, {typed}, {", ".join(texts)},
+            select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(texts)},
                    {blank} as blank
             from {_reader(src)}
         )
-        where not blank
     """
     try:
         con.execute(sql)
     except duckdb.Error as e:
         raise _read_error(src, e) from e
+    # row ids count from an offset inside a transaction, and are consecutive in file order
+    first, last, n = con.execute("select min(rowid), max(rowid), count(*) from _read").fetchone()
+    rec = (
+        f"rowid + {1 - int(first)}"
+        if n and last - first + 1 == n
+        else "row_number() over (order by rowid)"
+    )
+    con.execute(
+        "create or replace temp view _rec as select * exclude (blank) "
+        f"from (select {rec} as rec, * from _read) where not blank"
+    )
     if src.empty_lines:
         _create_empty_lines(con, src.empty_lines)
 
@@ -305,7 +342,7 @@ def _points(
 # ---- what it means ---------------------------------------------------------------------------
 
 
-def _staged_sql(
+def _checked_sql(
     src: Source,
     site: SiteConfig,
     cells: list[Cell],
@@ -313,6 +350,8 @@ def _staged_sql(
     changes: list[tsql.Transition],
     now: pd.Timestamp,
 ) -> str:
+    """_checked: each record's line, UTC instant, SI values and the first reason that the
+    record itself gives (r0; the reasons that need the whole file come in _staged)."""
     wide = site.trends.shape == "wide"
     line = {"csv": "r.rec + 1", "parquet": "r.rec"}[src.kind]
     line += " + coalesce(e.n, 0)" if src.empty_lines else ""
@@ -327,10 +366,11 @@ def _staged_sql(
     )
     utc = tsql.local_to_utc_sql("p.naive", "occ.occ", base, changes)
     parsed, si = _values_sql(cells, wide)
+    nothing = " and ".join(f"e{c.i}" for c in cells) if wide else "e0"
     keep = ["rec", "line", "ts_utc"] + ([] if wide else ["point", "role"])
     keep += [f"s{c.i}" for c in cells] if wide else ["s0"]
     return f"""
-        create or replace temp table _staged as
+        create or replace temp table _checked as
         with p as (
             select r.rec, {line} as line, r.naive, r.utc_off, {parsed}
             from _rec r {empty_join}
@@ -339,18 +379,49 @@ def _staged_sql(
         t as (
             select p.*, coalesce(p.utc_off, {utc}) as ts_utc, {si}
             from p left join occ using (rec)
-        ),
-        c as materialized (select t.*, {_record_reasons_sql(src, cells, wide, changes, now)} as r0 from t),
-        span as (
+        )
+        select {", ".join(keep)}, {nothing} as nothing,
+               {_record_reasons_sql(src, cells, wide, changes, now)} as r0
+        from t
+    """
+
+
+def _staged_sql(site: SiteConfig, cells: list[Cell], wide: bool) -> str:
+    """_staged: the reason of every record (NULL: kept), and for the records left after the
+    checks, the next one in time (`n`, per point in long files) and whether another has the
+    same instant (`dup`, settled by _duplicates_sql)."""
+    keep = ["rec", "line", "ts_utc"] + ([] if wide else ["point", "role"])
+    keep += [f"s{c.i}" for c in cells] if wide else ["s0"]
+    by = "" if wide else "point, "
+    return f"""
+        create or replace temp table _staged as
+        with span as (
             select quantile_cont(ts_utc, 0.25) as q1, quantile_cont(ts_utc, 0.75) as q3,
                    count(*) as n
-            from c where r0 is null
+            from _checked where r0 is null
         ),
-        c2 as materialized (select c.*, {_late_reasons_sql(site, cells, wide)} as r1 from c, span),
-        {_duplicates_sql(cells, wide)}
-        select {", ".join("c2." + k for k in keep)},
-               coalesce(c2.r1, d.reason) as reason, d.conflict_with
-        from c2 left join d using (rec)
+        c as (
+            select {", ".join("c." + k for k in keep)}, {_late_reasons_sql(site)} as reason
+            from _checked c, span
+        )
+        select {", ".join(keep)}, reason, null::varchar as conflict_with,
+               case when reason is null then lead(ts_utc) over w end as n,
+               reason is null and (ts_utc = lag(ts_utc) over w or ts_utc = lead(ts_utc) over w)
+                   as dup
+        from c
+        window w as (partition by {by}reason is null order by ts_utc, rec)
+    """
+
+
+def _next_sql(column: str, wide: bool, where: str = "true") -> str:
+    """Set `column` of the kept records (and `where`) to the instant of the next such record
+    (per point in long files): raw_trends.next_ts, so the resampling needs no sort of its own."""
+    by = "" if wide else "partition by point "
+    return f"""
+        update _staged set {column} = x.n
+        from (select rec, lead(ts_utc) over ({by}order by ts_utc, rec) as n
+              from _staged where reason is null and {where}) as x
+        where _staged.rec = x.rec
     """
 
 
@@ -359,7 +430,7 @@ def _values_sql(cells: list[Cell], wide: bool) -> tuple[str, str]:
     A long record has one cell, whose unit follows from its point."""
     if wide:
         parsed = ", ".join(
-            f"try_cast(r.x{c.i} as double) as v{c.i}, coalesce(trim(r.x{c.i}), '') = '' as e{c.i}"
+            f"try_cast(r.x{c.i} as double) as v{c.i}, {_empty_sql(f'r.x{c.i}')} as e{c.i}"
             for c in cells
         )
         return parsed, ", ".join(f"{si_sql(f'v{c.i}', c.unit)} as s{c.i}" for c in cells)
@@ -367,9 +438,14 @@ def _values_sql(cells: list[Cell], wide: bool) -> tuple[str, str]:
     si = " ".join(f"when {sql_str(c.point)} then {si_sql('v0', c.unit)}" for c in cells)
     parsed = (
         f"r.point, case r.point {role} end as role, "
-        "try_cast(r.x as double) as v0, coalesce(trim(r.x), '') = '' as e0"
+        f"try_cast(r.x as double) as v0, {_empty_sql('r.x')} as e0"
     )
     return parsed, f"case point {si} end as s0"
+
+
+def _empty_sql(text: str) -> str:
+    """SQL: the cell `text` holds nothing (NULL or blanks); a number is never looked at again."""
+    return f"(case when try_cast({text} as double) is not null then false else coalesce(trim({text}), '') = '' end)"
 
 
 def _cell_reason(i: int, lo: str, hi: str) -> str:
@@ -403,16 +479,15 @@ def _record_reasons_sql(
     return "coalesce(" + ", ".join(parts) + ")"
 
 
-def _late_reasons_sql(site: SiteConfig, cells: list[Cell], wide: bool) -> str:
+def _late_reasons_sql(site: SiteConfig) -> str:
     """Reasons that need the whole file (its span) or come after every other check."""
     reach = f"((q3 - q1) * 2 + interval {SPAN_TOLERANCE_DAYS} day)"
     floor = site.trends.min_timestamp_utc.isoformat()
-    nothing = " and ".join(f"e{c.i}" for c in cells) if wide else "e0"
     return f"""coalesce(r0,
         case when span.n > {SPAN_MIN_RECORDS} and (ts_utc < q1 - {reach} or ts_utc > q3 + {reach})
              then 'timestamp_outside_file_span' end,
         case when ts_utc < timestamptz '{floor}' then 'timestamp_implausible' end,
-        case when {nothing} then 'missing_value' end)"""
+        case when nothing then 'missing_value' end)"""
 
 
 def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
@@ -421,37 +496,42 @@ def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
     which one is true)."""
     key = ["ts_utc"] if wide else ["point", "ts_utc"]
     sig = "[" + ", ".join(f"round(s{c.i}, 9)" for c in cells) + "]" if wide else "round(s0, 9)"
+    keys = ", ".join(key)
     return f"""
-        repeated as (
-            select {", ".join(key)} from c2 where r1 is null group by all having count(*) > 1
-        ),
-        groups as (
-            select {", ".join(key)}, count(distinct {sig}) as nd,
-                   string_agg(line::varchar, ', ' order by line) as lines
-            from c2 join repeated using ({", ".join(key)}) where r1 is null group by all
-        ),
-        d as (
-            select c2.rec,
+        update _staged set reason = d.reason, conflict_with = d.conflict_with
+        from (
+            with groups as (
+                select {keys}, count(distinct {sig}) as nd,
+                       string_agg(line::varchar, ', ' order by line) as lines
+                from _staged where dup group by all
+            )
+            select s.rec,
                    case when g.nd > 1 then 'duplicate_conflict'
                         when row_number() over (
-                            partition by {", ".join("c2." + k for k in key)} order by c2.rec) > 1
+                            partition by {", ".join("s." + k for k in key)} order by s.rec) > 1
                         then 'duplicate' end as reason,
                    case when g.nd > 1 then 'lines ' || g.lines end as conflict_with
-            from c2 join groups g using ({", ".join(key)}) where c2.r1 is null
-        )"""
+            from _staged s join groups g using ({keys}) where s.dup
+        ) as d
+        where _staged.rec = d.rec and d.reason is not null
+    """
 
 
 # ---- what goes where -------------------------------------------------------------------------
 
 
+RAW_TRENDS_COLUMNS = "site, ingest_seq, line, role, ts_utc, value, next_ts"
+
+
 def samples_sql(staged: Staged, site: str, seq: int) -> str:
-    """raw_trends rows of the kept records: site, ingest_seq, line, role, ts_utc, value."""
+    """raw_trends rows of the kept records (RAW_TRENDS_COLUMNS): site, ingest_seq, line, role,
+    ts_utc, value, and next_ts, the next reading of the role in this file (NULL: its last)."""
     head = f"select {sql_str(site)}, {seq}::bigint, line"
     if staged.shape == "long":
-        return f"{head}, role, ts_utc, s0 from _staged where reason is null and s0 is not null"
+        return f"{head}, role, ts_utc, s0, n from _staged where reason is null and s0 is not null"
     return " union all ".join(
-        f"{head}, {sql_str(c.role)}, ts_utc, s{c.i} from _staged "
-        f"where reason is null and s{c.i} is not null"
+        f"{head}, {sql_str(c.role)}, ts_utc, s{c.i}, {f'n{c.i}' if c.i in staged.sparse else 'n'} "
+        f"from _staged where reason is null and s{c.i} is not null"
         for c in staged.cells
     )
 

@@ -46,7 +46,12 @@ def parse_sql(text: str, time_format: str | None, guessed: str | None) -> tuple[
     exactly one is non-NULL where the value parses."""
     if has_zone_directive(time_format):
         return "null::timestamp", f"try_strptime({text}, {sql_str(time_format or '')})"
-    has_offset = f"regexp_matches({text}, {sql_str(OFFSET_PATTERN)})"
+    # the regular expression only where an offset can be (a cheap look at the last characters)
+    tail = f"right({text}, 6)"
+    has_offset = (
+        f"(case when suffix({text}, 'Z') or contains({tail}, '+') or contains({tail}, '-') "
+        f"then regexp_matches({text}, {sql_str(OFFSET_PATTERN)}) else false end)"
+    )
     if time_format:
         naive = f"try_strptime({text}, {sql_str(time_format)})"
     elif guessed:

@@ -3,9 +3,10 @@
 Tables (all carry `site`):
   raw_files    one row per distinct file content ever ingested: sha256, source, archive copy,
                and the site-file keys its samples were derived with (so a change is noticed)
-  raw_trends   kept samples in SI units, with the file (ingest_seq) and line they came from;
-               the point of a role is in site_points (every sample is derived with the
-               current site file)
+  raw_trends   kept samples in SI units, with the file (ingest_seq) and line they came from,
+               and next_ts: the instant of the role's next sample in the same file (NULL for
+               its last), so the resampling needs no sort of every sample; the point of a
+               role is in site_points (every sample is derived with the current site file)
   quarantine   records that failed validation, with the raw text and the reason
   site_points  the site file's point map (rewritten from the site file at each ingest)
 
@@ -38,7 +39,7 @@ alter table raw_files add column if not exists file_mtime timestamptz;
 alter table raw_files add column if not exists shape varchar;
 create table if not exists raw_trends (
     site varchar, ingest_seq bigint, line bigint, role varchar, ts_utc timestamptz,
-    value double);
+    value double, next_ts timestamptz);
 create table if not exists quarantine (
     site varchar, sha256 varchar, source_path varchar, line bigint, point varchar,
     raw_timestamp varchar, raw_value varchar, reason varchar);
@@ -80,6 +81,24 @@ def _migrate_raw_trends(con: Any) -> None:
     if cols & {"sha256", "point"}:
         con.execute("drop table raw_trends")
         con.execute("delete from quarantine")
+    elif cols and "next_ts" not in cols:  # before next_ts: derive it from the samples
+        con.execute("alter table raw_trends add column next_ts timestamptz")
+        set_next_ts(con)
+
+
+def set_next_ts(con: Any, where: str = "true", params: list[Any] | None = None) -> None:
+    """raw_trends.next_ts of the samples `where` (SQL over raw_trends): the instant of the next
+    sample of the same site, file and role."""
+    con.execute(
+        f"""
+        update raw_trends set next_ts = x.n
+        from (select rowid as rid,
+                     lead(ts_utc) over (partition by site, ingest_seq, role order by ts_utc) as n
+              from raw_trends where {where}) as x
+        where raw_trends.rowid = x.rid and raw_trends.next_ts is distinct from x.n
+        """,
+        params or [],
+    )
 
 
 def connect(database: str | Path | None = None, wait_s: float | None = None) -> Any:
