@@ -1,6 +1,8 @@
 """The clean table is a function of its inputs, bit for bit: the fits and the study cache on its
-content hash. DuckDB's parallel aggregates add floats in a varying order, so the SQL models run
-on one thread (sqlmodels.deterministic); this builds the virtual site's table repeatedly."""
+content hash. DuckDB's parallel aggregates add floats in a varying order, so the models' only
+order-dependent sums (trends_resampled's time-weighted means) add DECIMALs: exact, so the table
+is the same on any number of threads; this builds the virtual site's table repeatedly, on two
+threads and on one."""
 
 from __future__ import annotations
 
@@ -25,12 +27,12 @@ def test_identical_builds_give_identical_clean_tables(tmp_path: Path) -> None:
     hashes = set()
     with ingest.connect(tmp_path / "wh.duckdb") as con:
         ingest.ingest_files(con, site, result.files)
-        threads = con.execute("select current_setting('threads')").fetchone()[0]
-        for _ in range(5):
+        for n in (2, 2, 2, 2, 1):
+            con.execute(f"SET threads TO {n}")
             df = ingest.build_clean(con, site)
             hashes.add(int(pd.util.hash_pandas_object(df, index=False).sum()))
-        # the one-thread section leaves the connection's own setting as it found it
-        assert con.execute("select current_setting('threads')").fetchone()[0] == threads
+            # building leaves the connection's own setting as it found it
+            assert con.execute("select current_setting('threads')").fetchone()[0] == n
     assert len(hashes) == 1
 
 
