@@ -36,7 +36,9 @@ CURVE_VARIANTS = ("pimodnn", "lstm")
 # the paper's two indices, plus the wrong-sign share of dT/du (TRV can be 0 while signs are wrong)
 RI_METRICS = ("mae_c", "trv_ch", "wrong_sign_fraction")
 # bump when a change of the model or metrics makes cached cells stale
-STUDY_CODE_VERSION = "3"  # 2: the C step loop (other rounding), seed means; 3: gates and gradients in C
+STUDY_CODE_VERSION = (
+    "3"  # 2: the C step loop (other rounding), seed means; 3: gates and gradients in C
+)
 
 
 @dataclass(frozen=True)
