@@ -328,10 +328,15 @@ def _run_fleet(
     from pipeline.cli.state_runs import instance
     from pipeline.defs.partitions import register_sites
 
+    from pipeline.tracking import configure_mlflow
+
     inst = instance()
     env = dict(os.environ) | {"THERMOPILOT_STATE": str(state)}
     names = [s.name for s in specs]
     register_sites(inst, names)
+    # the MLflow store and experiment exist before two runs start at once: two processes
+    # creating a fresh SQLite store race in its schema migration
+    configure_mlflow()
     config = {"ops": PROFILES[args.profile]}
     log = out / "dagster-daemon.log"
     runs: dict[str, str] = {}
