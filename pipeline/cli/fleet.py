@@ -327,7 +327,6 @@ def _run_fleet(
 
     from pipeline.cli.state_runs import instance
     from pipeline.defs.partitions import register_sites
-
     from pipeline.tracking import configure_mlflow
 
     inst = instance()
