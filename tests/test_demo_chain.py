@@ -12,6 +12,7 @@ import dagster as dg
 import numpy as np
 import pytest
 
+from pipeline.cli.fleet import PROFILES
 from pipeline.definitions import defs as load_defs
 from pipeline.defs import model as model_defs
 from pipeline.defs.resources import resources
@@ -20,21 +21,11 @@ from tests.dagster_sites import instance_with_sites
 
 SITE = "virtual-office"  # the partition of sites/virtual_office.toml
 
-# control and deploy at test size: a few hundred transitions, one day of closed loop
+# control and deploy at test size (the fleet demo's smoke profile): a few hundred transitions,
+# one day of closed loop
 SMALL_CONTROL = {
-    "pimodnn_ensemble": {"config": {"members": 2}},
-    "sac_agent": {
-        "config": {
-            "timesteps": 640,
-            "num_envs": 4,
-            "learning_starts": 128,
-            "batch_size": 64,
-            "hidden": 32,
-            "ensemble": 2,
-        }
-    },
-    "controller_evaluation": {"config": {"days": 1}},
-    "deployable_controller": {"config": {"min_saving": -10.0}},
+    k: PROFILES["smoke"][k]
+    for k in ("pimodnn_ensemble", "sac_agent", "controller_evaluation", "deployable_controller")
 }
 
 

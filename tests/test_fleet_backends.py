@@ -16,22 +16,14 @@ from typing import Any
 
 import pytest
 
+from pipeline.fleet.summary import COLUMNS
 from pipeline.paths import PROJECT_ROOT
 from tests.pg_server import PgServer, mlflow_server, pg_server  # noqa: F401 - fixtures
 
-# what the same seeds must reproduce exactly on either backend
-METRICS = (
-    "site",
-    "clean_rows",
-    "measured_share",
-    "mae_c",
-    "trv_ch",
-    "wrong_sign_fraction",
-    "saving_fraction",
-    "agent_violation_ch_per_day",
-    "baseline_violation_ch_per_day",
-    "controller_candidate",
-    "pimodnn_production",
+# what the same seeds must reproduce exactly on either backend: the fleet table but for the
+# run's own times and what depends on them
+METRICS = tuple(
+    c for c in COLUMNS if c not in {"controller_production", "last_retrain_utc", "drift"}
 )
 
 
