@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pipeline.site.config import SiteConfig, SiteFileError, load_site
+from pipeline.site.config import SiteFileError, load_site
 
 DEFAULT_SITES_DIR = Path(__file__).resolve().parents[2] / "sites"  # the project's sites/
 DEFAULT_SITE_FILE = DEFAULT_SITES_DIR / "virtual_office.toml"
@@ -38,13 +38,3 @@ def default_site_file() -> Path:
     """The one site a command works on when none is named: THERMOPILOT_SITE, else the
     virtual office."""
     return Path(os.environ.get("THERMOPILOT_SITE", DEFAULT_SITE_FILE))
-
-
-def load_named(name: str, folder: str | Path | None = None) -> SiteConfig:
-    files = site_files(folder)
-    if name not in files:
-        where = Path(folder) if folder is not None else sites_dir()
-        raise SiteFileError(
-            f"{where}: no site file with [site] name {name!r} (have: {', '.join(files) or 'none'})"
-        )
-    return load_site(files[name])
