@@ -64,19 +64,29 @@ def positive_float(text: str) -> float:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or (`command`, as typed) of that one alone: a command then
+    imports only its own module, not the others' dependencies (start-up time)."""
     parser = OneLineParser(
         prog="thermopilot",
         description="BMS trend logs -> clean data -> physics-informed zone model -> controller",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS:
+    module = _module_of(command)
+    for name in (module,) if module else COMMANDS:
         importlib.import_module(f"pipeline.cli.{name}").add_parser(sub)
     return parser
 
 
+def _module_of(command: str | None) -> str | None:
+    """The module of a command as typed (`train-agent` -> train_agent), if it is one."""
+    name = (command or "").replace("-", "_")
+    return name if name in COMMANDS and command == name.replace("_", "-") else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv else None)
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # --help (0) or a one-line argument error (2)

@@ -37,6 +37,8 @@ FUTURE_TOLERANCE = pd.Timedelta(hours=1)
 SPAN_TOLERANCE_DAYS = 2
 # the span check needs a bulk to compare with
 SPAN_MIN_RECORDS = 20
+# repeated local times (autumn) as at most this many runs of records: ranges, not a join
+MAX_RUNS = 64
 
 
 def ident(name: str) -> str:
@@ -84,8 +86,13 @@ def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = No
     ]
     base, changes = tsql.transitions(site.site.timezone, years)
     now = now if now is not None else pd.Timestamp.now(tz="UTC")
-    con.execute(_checked_sql(src, site, cells, base, changes, now))
-    con.execute(_staged_sql(site, cells, wide))
+    con.execute(_checked_sql(con, src, site, cells, base, changes, now))
+    in_order = False
+    if wide:  # a file in time order (nearly every export): no sort of its records
+        con.execute(_staged_in_order_sql(site, cells))
+        in_order = not con.execute("select count(*) from _staged where not in_order").fetchone()[0]
+    if not in_order:
+        con.execute(_staged_sql(site, cells, wide))
     if con.execute("select count(*) from _staged where dup").fetchone()[0]:
         con.execute(_duplicates_sql(cells, wide))
         con.execute(_next_sql("n", wide))  # the next kept record, now that repeats are settled
@@ -342,7 +349,35 @@ def _points(
 # ---- what it means ---------------------------------------------------------------------------
 
 
+def _second_occurrence_sql(con: Any, wide: bool, changes: list[tsql.Transition]) -> str:
+    """SQL over `p.rec`: 2 where the record's local time in a repeated hour appeared before in
+    the file (per point in long files), else 1. Written as ranges of records where those
+    form a few runs (a file in time order: one run per repeated hour), so that _checked needs
+    no join and keeps the records in file order; else a lookup (a join)."""
+    repeated = tsql.in_windows_sql("naive", changes, skipped=False)
+    if repeated == "false":
+        return "1"
+    occ = (
+        f"select rec, row_number() over (partition by {'' if wide else 'point, '}naive "
+        f"order by rec) > 1 as again from _rec where {repeated}"
+    )
+    runs = con.execute(
+        f"""
+        select min(rec), max(rec) from (
+            select rec, again, row_number() over (order by rec)
+                            - row_number() over (partition by again order by rec) as run
+            from ({occ})
+        ) where again group by run order by 1 limit {MAX_RUNS + 1}
+        """
+    ).fetchall()
+    if len(runs) > MAX_RUNS:
+        return f"(case when p.rec in (select rec from ({occ}) where again) then 2 else 1 end)"
+    ranges = " or ".join(f"p.rec between {int(lo)} and {int(hi)}" for lo, hi in runs)
+    return f"(case when {ranges} then 2 else 1 end)" if ranges else "1"
+
+
 def _checked_sql(
+    con: Any,
     src: Source,
     site: SiteConfig,
     cells: list[Cell],
@@ -356,15 +391,8 @@ def _checked_sql(
     line = {"csv": "r.rec + 1", "parquet": "r.rec"}[src.kind]
     line += " + coalesce(e.n, 0)" if src.empty_lines else ""
     empty_join = "asof left join _empty e on r.rec > e.records_before" if src.empty_lines else ""
-    repeated = tsql.in_windows_sql("naive", changes, skipped=False)
-    # in a repeated hour, the n-th time a local time appears (per point in long files)
-    occ = (
-        f"select rec, row_number() over (partition by {'' if wide else 'point, '}naive "
-        f"order by rec) as occ from _rec where {repeated}"
-        if repeated != "false"
-        else "select null::bigint as rec, 1 as occ"
-    )
-    utc = tsql.local_to_utc_sql("p.naive", "occ.occ", base, changes)
+    second = _second_occurrence_sql(con, wide, changes)
+    utc = tsql.local_to_utc_sql("p.naive", second, base, changes)
     parsed, si = _values_sql(cells, wide)
     nothing = " and ".join(f"e{c.i}" for c in cells) if wide else "e0"
     keep = ["rec", "line", "ts_utc"] + ([] if wide else ["point", "role"])
@@ -375,10 +403,9 @@ def _checked_sql(
             select r.rec, {line} as line, r.naive, r.utc_off, {parsed}
             from _rec r {empty_join}
         ),
-        occ as ({occ}),
         t as (
             select p.*, coalesce(p.utc_off, {utc}) as ts_utc, {si}
-            from p left join occ using (rec)
+            from p
         )
         select {", ".join(keep)}, {nothing} as nothing,
                {_record_reasons_sql(src, cells, wide, changes, now)} as r0
@@ -395,11 +422,7 @@ def _staged_sql(site: SiteConfig, cells: list[Cell], wide: bool) -> str:
     by = "" if wide else "point, "
     return f"""
         create or replace temp table _staged as
-        with span as (
-            select quantile_cont(ts_utc, 0.25) as q1, quantile_cont(ts_utc, 0.75) as q3,
-                   count(*) as n
-            from _checked where r0 is null
-        ),
+        with span as ({_span_sql()}),
         c as (
             select {", ".join("c." + k for k in keep)}, {_late_reasons_sql(site)} as reason
             from _checked c, span
@@ -410,6 +433,44 @@ def _staged_sql(site: SiteConfig, cells: list[Cell], wide: bool) -> str:
                    as dup
         from c
         window w as (partition by {by}reason is null order by ts_utc, rec)
+    """
+
+
+def _staged_in_order_sql(site: SiteConfig, cells: list[Cell]) -> str:
+    """_staged of a wide file, as _staged_sql gives it, where every record is kept and the
+    records are in strictly increasing time in file order (nearly every export): then the
+    next record in time is the next in the file (a streaming window, no sort) and no two share
+    an instant. `in_order` says whether that held for each record: if not for all, _staged_sql
+    builds the table again."""
+    keep = ["rec", "line", "ts_utc"] + [f"s{c.i}" for c in cells]
+    cols = ", ".join(keep)
+    return f"""
+        create or replace temp table _staged as
+        with span as ({_span_sql()}),
+        c as (
+            select {", ".join("c." + k for k in keep)}, {_late_reasons_sql(site)} as reason
+            from _checked c, span
+        )
+        select {cols}, reason, null::varchar as conflict_with,
+               case when reason is null then n end as n,
+               -- as _staged_sql's window: NULL (not false) beside the file's first and last
+               case when prev_rec is not null and n is not null then false end as dup,
+               coalesce(rec > prev_rec, true)
+                   and reason is null and coalesce(n > ts_utc and next_kept, true) as in_order
+        from (
+            select *, lead(ts_utc) over () as n, lag(rec) over () as prev_rec,
+                   lead(reason is null) over () as next_kept
+            from c
+        )
+    """
+
+
+def _span_sql() -> str:
+    """The bulk of the file's samples: quartiles of the instants of the records kept so far."""
+    return """
+            select q[1] as q1, q[2] as q3, n
+            from (select quantile_cont(ts_utc, [0.25, 0.75]) as q, count(*) as n
+                  from _checked where r0 is null)
     """
 
 
