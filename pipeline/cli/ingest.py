@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,28 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _preload() -> threading.Thread:
+    """pandas and pyarrow (the clean table, the summary) are imported beside the reading of
+    the files, which runs in DuckDB and hashlib outside the GIL, instead of before it."""
+
+    def load() -> None:
+        import pandas  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+
+    thread = threading.Thread(target=load, name="thermopilot-preload")
+    thread.start()
+    return thread
+
+
 def run(args: argparse.Namespace) -> int:
+    preload = _preload()
+    try:
+        return _run(args)
+    finally:
+        preload.join()
+
+
+def _run(args: argparse.Namespace) -> int:
     from pipeline.cli import UsageError
     from pipeline.paths import warehouse_path
     from pipeline.site.config import load_site

@@ -20,19 +20,18 @@ from collections import Counter
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
+from typing import TYPE_CHECKING, Any
 
 from pipeline import paths, sqlmodels
 from pipeline.site.config import SiteConfig
 from pipeline.site.units import ROLES, clean_column, default_kind
-from pipeline.trends import conflicts, regimes, source, stage
+from pipeline.trends import conflicts, source, stage
 from pipeline.trends.errors import TrendFileError
-from pipeline.trends.warehouse import WarehouseBusy, connect, ensure_schema
+from pipeline.trends.warehouse import WarehouseBusy, connect, ensure_schema, one_thread
+
+if TYPE_CHECKING:  # numpy, pandas and pyarrow are imported where used (CLI start-up time)
+    import numpy as np
+    import pandas as pd
 
 __all__ = ["WarehouseBusy", "connect", "ensure_schema", "ingest_files", "build_clean"]
 
@@ -263,10 +262,11 @@ def _derive(
     """Stage one file, write its samples and quarantined records, archive it, record it."""
     name = site.site.name
     staged = stage.stage(con, p.src, site, now)
-    con.execute(
-        f"insert into raw_trends ({stage.RAW_TRENDS_COLUMNS}) "
-        f"{stage.samples_sql(staged, name, p.seq)}"
-    )
+    with one_thread(con):  # row groups the checkpoint keeps (see one_thread)
+        con.execute(
+            f"insert into raw_trends ({stage.RAW_TRENDS_COLUMNS}) "
+            f"{stage.samples_sql(staged, name, p.seq)}"
+        )
     con.execute(f"insert into quarantine {stage.quarantine_sql(staged, name, p.source_path)}")
     stage.drop(con)
     if p.new:
@@ -346,6 +346,8 @@ def _results(
 
 
 def time_of_day_features(ts_utc: pd.Series, tz: str) -> tuple[np.ndarray, np.ndarray]:
+    import numpy as np
+
     local = ts_utc.dt.tz_convert(tz)
     hours = local.dt.hour + local.dt.minute / 60.0
     angle = 2 * np.pi * hours.to_numpy() / 24.0
@@ -359,6 +361,11 @@ def roles_without_data(df: pd.DataFrame, site: SiteConfig) -> list[str]:
 
 def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFrame:
     """Run the SQL models (unless Dagster already did) and assemble clean_15min for a site."""
+    import numpy as np
+    import pandas as pd
+
+    from pipeline.trends import regimes
+
     if run_sql:
         sqlmodels.run_models(con)
     df = con.execute(
@@ -400,6 +407,9 @@ def _why_no_data(con: Any, site: SiteConfig) -> str:
 
 
 def write_clean(con: Any, site: SiteConfig, df: pd.DataFrame, parquet: Path | None = None) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     parquet = parquet or paths.clean_parquet_path(site.site.name)
     parquet.parent.mkdir(parents=True, exist_ok=True)
     table = pa.Table.from_pandas(df, preserve_index=False)
@@ -423,6 +433,8 @@ def write_clean(con: Any, site: SiteConfig, df: pd.DataFrame, parquet: Path | No
 
 def check_clean_site(path: Path, site: SiteConfig) -> None:
     """A clean parquet is only used with the site file of the site it was built for."""
+    import pyarrow.parquet as pq
+
     meta = pq.read_schema(path).metadata or {}
     owner = meta.get(PARQUET_SITE_KEY, b"").decode() or None
     if owner != site.site.name:
@@ -440,6 +452,8 @@ def load_clean(
 ) -> pd.DataFrame:
     """Clean table for `files`: read directly if they are this site's clean parquet, else
     ingest them."""
+    import pandas as pd
+
     paths_ = [Path(f) for f in files]
     if paths_ and all(f.suffix == ".parquet" for f in paths_):
         frames = [pd.read_parquet(f) for f in paths_]

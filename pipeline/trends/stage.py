@@ -16,13 +16,13 @@ the records left.
 
 from __future__ import annotations
 
+import datetime as dt
 import functools
 import re
 from dataclasses import dataclass
 from typing import Any
 
 import duckdb
-import pandas as pd
 
 from pipeline.site.config import SiteConfig
 from pipeline.site.units import si_sql
@@ -32,7 +32,7 @@ from pipeline.trends.source import Source
 from pipeline.trends.timestamps import sql_str
 
 # a sample this far past "now" is a clock error, not a reading
-FUTURE_TOLERANCE = pd.Timedelta(hours=1)
+FUTURE_TOLERANCE = dt.timedelta(hours=1)
 # a timestamp this far outside the bulk of the file's samples is a glitch (e.g. 1970-01-01)
 SPAN_TOLERANCE_DAYS = 2
 # the span check needs a bulk to compare with
@@ -74,7 +74,7 @@ class Staged:
         return self.rows_in - self.rows_kept
 
 
-def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = None) -> Staged:
+def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = None) -> Staged:
     """Read and validate `src` into _rec and _staged (temp tables of `con`)."""
     shape = site.trends.shape
     wide = shape == "wide"
@@ -85,7 +85,7 @@ def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = No
         int(r[0]) for r in con.execute("select distinct year(naive) from _rec").fetchall() if r[0]
     ]
     base, changes = tsql.transitions(site.site.timezone, years)
-    now = now if now is not None else pd.Timestamp.now(tz="UTC")
+    now = now if now is not None else dt.datetime.now(dt.UTC)
     con.execute(_checked_sql(con, src, site, cells, base, changes, now))
     in_order = False
     if wide:  # a file in time order (nearly every export): no sort of its records
@@ -93,6 +93,7 @@ def stage(con: Any, src: Source, site: SiteConfig, now: pd.Timestamp | None = No
         in_order = not con.execute("select count(*) from _staged where not in_order").fetchone()[0]
     if not in_order:
         con.execute(_staged_sql(site, cells, wide))
+    con.execute("drop table _checked")  # all it holds is in _staged now (memory)
     if con.execute("select count(*) from _staged where dup").fetchone()[0]:
         con.execute(_duplicates_sql(cells, wide))
         con.execute(_next_sql("n", wide))  # the next kept record, now that repeats are settled
@@ -383,7 +384,7 @@ def _checked_sql(
     cells: list[Cell],
     base: int,
     changes: list[tsql.Transition],
-    now: pd.Timestamp,
+    now: dt.datetime,
 ) -> str:
     """_checked: each record's line, UTC instant, SI values and the first reason that the
     record itself gives (r0; the reasons that need the whole file come in _staged)."""
@@ -518,7 +519,7 @@ def _cell_reason(i: int, lo: str, hi: str) -> str:
 
 
 def _record_reasons_sql(
-    src: Source, cells: list[Cell], wide: bool, changes: list[tsql.Transition], now: pd.Timestamp
+    src: Source, cells: list[Cell], wide: bool, changes: list[tsql.Transition], now: dt.datetime
 ) -> str:
     skipped = tsql.in_windows_sql("naive", changes, skipped=True)
     parts = []

@@ -10,11 +10,15 @@ exist and is reported (`nonexistent_local_time`), never guessed.
 
 from __future__ import annotations
 
+import datetime as dt
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported where it is used: a CLI start-up need not wait for it
+    import pandas as pd
 
 OFFSET_PATTERN = r"(Z|[+-]\d{2}:?\d{2})$"
 
@@ -30,6 +34,8 @@ def has_zone_directive(fmt: str | None) -> bool:
 def guess_format(samples: Iterable[str]) -> str | None:
     """A strptime format for values that are not ISO 8601, guessed from the first such value
     (an export uses one format throughout); None when every sample is ISO or nothing fits."""
+    import pandas as pd
+
     values = [s.strip() for s in samples if s and s.strip()]
     iso = pd.to_datetime(pd.Series(values, dtype=object), format="ISO8601", errors="coerce")
     for value in (v for v, ok in zip(values, iso.notna(), strict=True) if not ok):
@@ -76,11 +82,11 @@ class Transition:
 
     @property
     def local_lo(self) -> pd.Timestamp:
-        return self.at + pd.Timedelta(seconds=min(self.before, self.after))
+        return self.at + dt.timedelta(seconds=min(self.before, self.after))
 
     @property
     def local_hi(self) -> pd.Timestamp:
-        return self.at + pd.Timedelta(seconds=max(self.before, self.after))
+        return self.at + dt.timedelta(seconds=max(self.before, self.after))
 
     @property
     def skips(self) -> bool:
@@ -90,6 +96,8 @@ class Transition:
 def transitions(tz: str, years: Iterable[int]) -> tuple[int, list[Transition]]:
     """The offset in force before the first transition, and the transitions of `years`
     (scanned every 15 minutes, the resolution of every modern zone's changes)."""
+    import pandas as pd
+
     found: list[Transition] = []
     base: int | None = None
     last: int | None = None
