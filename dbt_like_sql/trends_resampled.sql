@@ -72,17 +72,21 @@ clusters as (
     from numbered
     group by series, cluster
 ),
+-- per file of a point: its cluster, and the point's hold limit and the site's end
 file_clusters as (
-    select n.series, n.ingest_seq, c.n_files, c.next_start
+    select n.series, n.ingest_seq, c.n_files, c.next_start, h.max_hold_ms, h.t_end
     from numbered as n
     join clusters as c using (series, cluster)
+    join holds as h using (series)
 ),
 alone as (
     select
         s.series,
         epoch_ms(s.ts_utc) as t0,
         s.value,
-        coalesce(epoch_ms(s.next_ts), f.next_start) as t_next
+        coalesce(epoch_ms(s.next_ts), f.next_start) as t_next,
+        f.max_hold_ms,
+        f.t_end
     from {{ ref('stg_trends') }} as s
     join file_clusters as f using (series, ingest_seq)
     where f.n_files = 1
@@ -91,7 +95,9 @@ keyed as (
     select
         s.series * 4503599627370496 + epoch_ms(s.ts_utc) + 1125899906842624 as k,
         s.value,
-        f.next_start
+        f.next_start,
+        f.max_hold_ms,
+        f.t_end
     from {{ ref('stg_trends') }} as s
     join file_clusters as f using (series, ingest_seq)
     where f.n_files > 1
@@ -103,19 +109,20 @@ overlapping as (
         value,
         case when k_next // 4503599627370496 = k // 4503599627370496
              then least(k_next % 4503599627370496 - 1125899906842624, next_start)
-             else next_start end as t_next
-    from (select k, value, next_start, lead(k) over (order by k) as k_next from keyed)
+             else next_start end as t_next,
+        max_hold_ms,
+        t_end
+    from (select *, lead(k) over (order by k) as k_next from keyed)
 ),
 held as (
     select
         s.series,
         s.t0,
         s.value,
-        least(coalesce(s.t_next, greatest(h.t_end, s.t0 + {{ var('step_ms') }})),
-              s.t0 + h.max_hold_ms) as t1,
+        least(coalesce(s.t_next, greatest(s.t_end, s.t0 + {{ var('step_ms') }})),
+              s.t0 + s.max_hold_ms) as t1,
         s.t0 - ((s.t0 % {{ var('step_ms') }}) + {{ var('step_ms') }}) % {{ var('step_ms') }} as bin0
     from (select * from alone union all select * from overlapping) as s
-    join holds as h using (series)
 ),
 -- the part of each hold inside its own bin; holds of a point do not overlap, so at most
 -- the bin's last hold reaches into later bins (carried below)
