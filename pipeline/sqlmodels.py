@@ -113,6 +113,11 @@ def run_model(con: Any, model: SqlModel) -> int:
 
 
 def _run_model(con: Any, model: SqlModel) -> int:
+    _create(con, model)
+    return int(con.execute(f"select count(*) from {model.name}").fetchone()[0])
+
+
+def _create(con: Any, model: SqlModel) -> None:
     kind = model.materialized
     existing = con.execute(
         "select table_type from information_schema.tables where table_name = ? "
@@ -122,9 +127,19 @@ def _run_model(con: Any, model: SqlModel) -> int:
     if existing and (existing[0] == "VIEW") != (kind == "view"):  # the model changed kind
         con.execute(f"drop {'view' if existing[0] == 'VIEW' else 'table'} {model.name}")
     con.execute(f"create or replace {kind} {model.name} as\n{model.rendered()}")
-    return int(con.execute(f"select count(*) from {model.name}").fetchone()[0])
 
 
-def run_models(con: Any, models: dict[str, SqlModel] | None = None) -> dict[str, int]:
+def run_models(
+    con: Any, models: dict[str, SqlModel] | None = None, count: bool = True
+) -> dict[str, int]:
+    """Materialise every model in dependency order; their row counts (-1 where not `count`:
+    counting a view runs its query)."""
     models = models or load_models()
-    return {name: run_model(con, models[name]) for name in execution_order(models)}
+    out = {}
+    for name in execution_order(models):
+        if count:
+            out[name] = run_model(con, models[name])
+        else:
+            _create(con, models[name])
+            out[name] = -1
+    return out

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -46,28 +45,7 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _preload() -> threading.Thread:
-    """pandas and pyarrow (the clean table, the summary) are imported beside the reading of
-    the files, which runs in DuckDB and hashlib outside the GIL, instead of before it."""
-
-    def load() -> None:
-        import pandas  # noqa: F401
-        import pyarrow.parquet  # noqa: F401
-
-    thread = threading.Thread(target=load, name="thermopilot-preload")
-    thread.start()
-    return thread
-
-
 def run(args: argparse.Namespace) -> int:
-    preload = _preload()
-    try:
-        return _run(args)
-    finally:
-        preload.join()
-
-
-def _run(args: argparse.Namespace) -> int:
     from pipeline.cli import UsageError
     from pipeline.paths import warehouse_path
     from pipeline.site.config import load_site
@@ -80,21 +58,18 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from e
     with con:
         summary = ingest.ingest_files(con, site, args.files, reprocess=args.reprocess)
-        try:
-            clean = ingest.build_clean(con, site)
+        try:  # in DuckDB alone: the command never imports pandas (start-up time)
+            clean, parquet = ingest.build_and_write_clean(con, site, args.out)
         except ValueError as e:  # no clean row: name the files that were given
             raise UsageError(f"{', '.join(map(str, args.files))}: {e}") from e
-        parquet = ingest.write_clean(con, site, clean, args.out)
     out: dict[str, Any] = summary.as_dict()
     out |= {
-        "clean_rows": len(clean),
+        "clean_rows": clean.rows,
         "clean_parquet": str(parquet),
-        "clean_span_utc": [str(clean["ts_utc"].min()), str(clean["ts_utc"].max())],
-        "gap_steps": {
-            str(k): int(v) for k, v in clean["gap_flag"].value_counts().sort_index().items()
-        },
-        "coverage": ingest.coverage_by_point(clean),
-        "roles_without_data": ingest.roles_without_data(clean, site),
+        "clean_span_utc": clean.span_utc,
+        "gap_steps": clean.gap_steps,
+        "coverage": clean.coverage,
+        "roles_without_data": clean.roles_without_data,
     }
     _print_summary(summary, out, parquet)
     if args.json:

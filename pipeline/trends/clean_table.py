@@ -10,9 +10,10 @@ from __future__ import annotations
 import hashlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+if TYPE_CHECKING:  # imported where used: `thermopilot ingest` hashes files without pandas
+    import pandas as pd
 
 
 def file_sha256(path: Path) -> str:
@@ -57,6 +58,8 @@ class CleanTable:
                 f"{path}: changed since clean_15min was materialised (sha256 {now[:12]}, "
                 f"expected {self.sha256[:12]}): materialise clean_15min again"
             )
+        import pandas as pd
+
         return pd.read_parquet(path)
 
     def to_dict(self) -> dict[str, Any]:

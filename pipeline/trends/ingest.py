@@ -13,6 +13,7 @@ regime, in DuckDB and as parquet.
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
 import json
 import shutil
@@ -27,6 +28,7 @@ from pipeline.site.config import SiteConfig
 from pipeline.site.units import ROLES, clean_column, default_kind
 from pipeline.trends import conflicts, source, stage
 from pipeline.trends.errors import TrendFileError
+from pipeline.trends.timestamps import sql_str
 from pipeline.trends.warehouse import WarehouseBusy, connect, ensure_schema, one_thread
 
 if TYPE_CHECKING:  # numpy, pandas and pyarrow are imported where used (CLI start-up time)
@@ -361,32 +363,161 @@ def roles_without_data(df: pd.DataFrame, site: SiteConfig) -> list[str]:
 
 def build_clean(con: Any, site: SiteConfig, run_sql: bool = True) -> pd.DataFrame:
     """Run the SQL models (unless Dagster already did) and assemble clean_15min for a site."""
-    import numpy as np
     import pandas as pd
 
-    from pipeline.trends import regimes
-
     if run_sql:
-        sqlmodels.run_models(con)
-    df = con.execute(
-        "select * exclude (site) from trends_15min where site = ? order by ts_utc",
-        [site.site.name],
-    ).df()
-    if df.empty:
-        raise ValueError(f"site {site.site.name!r}: no clean data ({_why_no_data(con, site)})")
+        sqlmodels.run_models(con, count=False)
+    _require_clean(con, site)
+    df = con.execute(clean_sql(con, site)).df()
     df["ts_utc"] = pd.to_datetime(df["ts_utc"], utc=True)
-    df["tod_sin"], df["tod_cos"] = time_of_day_features(df["ts_utc"], site.site.timezone)
-    df["regime"] = regimes.regime_labels(
-        df["ts_utc"], regimes.all_boundaries(site, regimes.recorded_regimes(con, site))
-    )
-    # a step where a mapped point has no value is a gap, never "measured" (a point missing
-    # from every file leaves its column NULL: every step is then a long gap)
-    missing = np.zeros(len(df), bool)
-    for role in site.points:
-        col = clean_column(role)
-        missing |= df[col].isna().to_numpy() if col in df else True
-    df["gap_flag"] = np.where(missing, 2, df["gap_flag"]).astype("int8")
     return df[CLEAN_COLUMNS]
+
+
+def _require_clean(con: Any, site: SiteConfig) -> None:
+    n = con.execute("select count(*) from trends_15min where site = ?", [site.site.name]).fetchone()
+    if not n[0]:
+        raise ValueError(f"site {site.site.name!r}: no clean data ({_why_no_data(con, site)})")
+
+
+def clean_sql(con: Any, site: SiteConfig) -> str:
+    """SQL: clean_15min of a site (CLEAN_COLUMNS, in time order): trends_15min with the local
+    time of day (its sine and cosine computed by numpy, as time_of_day_features), the regime
+    in force, and gap_flag 2 wherever a mapped point has no value (a step with a point missing
+    is a gap, never "measured"; a point missing from every file leaves its column NULL: every
+    step is then a long gap)."""
+    name = site.site.name
+    local = f"timezone({sql_str(site.site.timezone)}, ts_utc)"
+    minutes = [
+        int(r[0])
+        for r in con.execute(
+            f"select distinct hour({local}) * 60 + minute({local}) from trends_15min "
+            "where site = ? order by 1",
+            [name],
+        ).fetchall()
+    ]
+    sin, cos = _time_of_day(minutes)
+    regime = _regime_sql(site, _boundaries(con, site))
+    missing = " or ".join(f"{clean_column(r)} is null" for r in site.points)
+    gap = f"case when {missing} then 2 else gap_flag end" if missing else "gap_flag"
+    values = [c for c in CLEAN_COLUMNS if c not in ("tod_sin", "tod_cos", "regime", "gap_flag")]
+    return f"""
+        select {", ".join(values)},
+               {_lookup_sql(f"hour({local}) * 60 + minute({local})", minutes, sin)} as tod_sin,
+               {_lookup_sql(f"hour({local}) * 60 + minute({local})", minutes, cos)} as tod_cos,
+               {regime} as regime,
+               ({gap})::tinyint as gap_flag
+        from trends_15min where site = {sql_str(name)} order by ts_utc
+    """
+
+
+def _time_of_day(minutes: list[int]) -> tuple[list[float], list[float]]:
+    """time_of_day_features' sine and cosine of local minutes of the day (same arithmetic)."""
+    import numpy as np
+
+    m = np.asarray(minutes, dtype=np.int64)
+    hours = m // 60 + (m % 60) / 60.0
+    angle = 2 * np.pi * hours / 24.0
+    return [float(x) for x in np.sin(angle)], [float(x) for x in np.cos(angle)]
+
+
+def _lookup_sql(key: str, keys: list[int], values: list[float]) -> str:
+    """SQL: values[i] where `key` = keys[i]; doubles from their shortest text, so exact."""
+    if not keys:
+        return "null::double"
+    arms = " ".join(f"when {k} then '{v!r}'::double" for k, v in zip(keys, values, strict=True))
+    return f"case {key} {arms} end"
+
+
+def _boundaries(con: Any, site: SiteConfig) -> list[tuple[str, dt.datetime]]:
+    """regimes.all_boundaries without pandas: declared starts (local midnight or time of the
+    site) and recorded ones, in time order, as UTC instants."""
+    from pipeline.trends.regimes import SCHEMA
+
+    declared = []
+    for r in site.regimes:
+        start = r.start_date
+        start = start.replace(tzinfo=site.tz) if start.tzinfo is None else start
+        declared.append((r.name, start.astimezone(dt.UTC)))
+    con.execute(SCHEMA)
+    recorded = [
+        (str(n), t.astimezone(dt.UTC))
+        for n, t in con.execute(
+            "select name, start_utc from regime_boundaries where site = ? order by start_utc",
+            [site.site.name],
+        ).fetchall()
+    ]
+    return sorted(declared + recorded, key=lambda x: x[1])
+
+
+def _regime_sql(site: SiteConfig, boundaries: list[tuple[str, dt.datetime]]) -> str:
+    """SQL: the regime in force at ts_utc ('initial' before the first boundary; of boundaries
+    at the same instant the one listed last, as regimes.regime_labels)."""
+    arms = " ".join(
+        f"when ts_utc >= timestamptz '{start.isoformat()}' then {sql_str(name)}"
+        for name, start in reversed(boundaries)
+    )
+    return f"case {arms} else 'initial' end" if arms else "'initial'"
+
+
+@dataclass(frozen=True)
+class CleanSummary:
+    """What the CLI says of the clean table it wrote."""
+
+    rows: int
+    span_utc: list[str]
+    gap_steps: dict[str, int]
+    coverage: dict[str, float]
+    roles_without_data: list[str]
+
+
+def build_and_write_clean(
+    con: Any, site: SiteConfig, parquet: Path | None = None
+) -> tuple[CleanSummary, Path]:
+    """build_clean and write_clean in DuckDB alone (no data frame: the CLI needs neither
+    pandas nor pyarrow): the same rows, the parquet with the same columns, types and site key,
+    and the summary that coverage_by_point and roles_without_data give."""
+    name = site.site.name
+    sqlmodels.run_models(con, count=False)
+    _require_clean(con, site)
+    con.execute(f"create or replace temp table _clean as {clean_sql(con, site)}")
+    try:
+        parquet = parquet or paths.clean_parquet_path(name)
+        parquet.parent.mkdir(parents=True, exist_ok=True)
+        key = PARQUET_SITE_KEY.decode()
+        con.execute(
+            f"copy (select * from _clean) to {sql_str(str(parquet))} "
+            f"(format parquet, kv_metadata {{{sql_str(key)}: {sql_str(name)}}})"
+        )
+        con.execute(
+            "create table if not exists clean_15min as "
+            "select ''::varchar as site, * from _clean limit 0"
+        )
+        con.execute("delete from clean_15min where site = ?", [name])
+        con.execute(
+            "insert into clean_15min by name select ?::varchar as site, * from _clean", [name]
+        )
+        summary = _clean_summary(con, site)
+    finally:
+        con.execute("drop table if exists _clean")
+    return summary, parquet
+
+
+def _clean_summary(con: Any, site: SiteConfig) -> CleanSummary:
+    value_cols = [ROLES[r][1] for r in ROLES if ROLES[r][1] in CLEAN_COLUMNS]
+    row = con.execute(
+        "select count(*), min(ts_utc), max(ts_utc), "
+        + ", ".join(f"count({c})" for c in value_cols)
+        + " from _clean"
+    ).fetchone()
+    n, t0, t1, counts = int(row[0]), row[1], row[2], dict(zip(value_cols, row[3:], strict=True))
+    gaps = con.execute("select gap_flag, count(*) from _clean group by 1 order by 1").fetchall()
+    return CleanSummary(
+        rows=n,
+        span_utc=[str(t0.astimezone(dt.UTC)), str(t1.astimezone(dt.UTC))],
+        gap_steps={str(int(k)): int(v) for k, v in gaps},
+        coverage={c: int(k) / n for c, k in counts.items() if k},
+        roles_without_data=[r for r in site.points if not counts.get(clean_column(r))],
+    )
 
 
 def _why_no_data(con: Any, site: SiteConfig) -> str:

@@ -13,12 +13,9 @@ from __future__ import annotations
 import datetime as dt
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from zoneinfo import ZoneInfo
 
 import numpy as np
-
-if TYPE_CHECKING:  # pandas is imported where it is used: a CLI start-up need not wait for it
-    import pandas as pd
 
 OFFSET_PATTERN = r"(Z|[+-]\d{2}:?\d{2})$"
 
@@ -76,16 +73,16 @@ class Transition:
     seconds east of UTC. Local times in [at + min, at + max) are skipped (after > before) or
     repeated (after < before)."""
 
-    at: pd.Timestamp
+    at: dt.datetime
     before: int
     after: int
 
     @property
-    def local_lo(self) -> pd.Timestamp:
+    def local_lo(self) -> dt.datetime:
         return self.at + dt.timedelta(seconds=min(self.before, self.after))
 
     @property
-    def local_hi(self) -> pd.Timestamp:
+    def local_hi(self) -> dt.datetime:
         return self.at + dt.timedelta(seconds=max(self.before, self.after))
 
     @property
@@ -95,33 +92,50 @@ class Transition:
 
 def transitions(tz: str, years: Iterable[int]) -> tuple[int, list[Transition]]:
     """The offset in force before the first transition, and the transitions of `years`
-    (scanned every 15 minutes, the resolution of every modern zone's changes)."""
-    import pandas as pd
-
+    (on a 15-minute grid, the resolution of every modern zone's changes: `at` is the first
+    grid instant with the new offset). The zone is read daily, and a day whose offset changed
+    again every 15 minutes (a change undone within the same day would go unseen)."""
+    zone = ZoneInfo(tz)
     found: list[Transition] = []
     base: int | None = None
     last: int | None = None
-    for year in sorted(y for y in set(years) if 1678 <= y <= 2261):  # pandas' Timestamp range
-        utc = pd.date_range(f"{year - 1}-12-31", f"{year + 1}-01-02", freq="15min", tz="UTC")
-        naive = utc.tz_localize(None)
-        off = np.asarray((utc.tz_convert(tz).tz_localize(None) - naive).total_seconds(), int)
+    for year in sorted(y for y in set(years) if 1678 <= y <= 2261):
+        t0 = dt.datetime(year - 1, 12, 31)
+        days = (dt.datetime(year + 1, 1, 2) - t0).days
+        off = [_offset(zone, t0 + d * _DAY) for d in range(days + 1)]
         if last is not None and off[0] != last:  # changed in a year with no data of ours
-            found.append(Transition(naive[0], last, int(off[0])))
-        base = int(off[0]) if base is None else base
-        found += [Transition(naive[i], int(off[i - 1]), int(off[i])) for i in _changes(off)]
-        last = int(off[-1])
+            found.append(Transition(t0, last, off[0]))
+        base = off[0] if base is None else base
+        for d in np.flatnonzero(np.diff(off)):
+            prev = off[d]
+            for q in range(1, _DAY // _QUARTER + 1):  # that day again, every 15 minutes
+                at = t0 + int(d) * _DAY + q * _QUARTER
+                now = _offset(zone, at)
+                if now != prev:
+                    found.append(Transition(at, prev, now))
+                    prev = now
+        last = off[-1]
     if base is None:  # no plausible year at all: every value will be quarantined anyway
-        now = pd.Timestamp.now(tz=tz)
-        base = int(now.utcoffset().total_seconds())  # type: ignore[union-attr]
+        base = _offset(zone, dt.datetime.now(dt.UTC).replace(tzinfo=None))
     unique = {t.at: t for t in found}  # consecutive years' scans overlap by two days
     return base, [unique[k] for k in sorted(unique)]
+
+
+_DAY = dt.timedelta(days=1)
+_QUARTER = dt.timedelta(minutes=15)
+
+
+def _offset(zone: ZoneInfo, utc: dt.datetime) -> int:
+    """Seconds east of UTC in `zone` at the naive UTC instant `utc`."""
+    delta = utc.replace(tzinfo=dt.UTC).astimezone(zone).utcoffset()
+    return int(delta.total_seconds()) if delta is not None else 0
 
 
 def _changes(off: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.diff(off)) + 1
 
 
-def _ts(t: pd.Timestamp) -> str:
+def _ts(t: dt.datetime) -> str:
     return f"timestamp '{t.isoformat(sep=' ')}'"
 
 
