@@ -22,8 +22,8 @@ with files as (
         any_value(kind) as kind,
         any_value(max_hold_s) * 1000 as max_hold_ms,
         any_value(max_fill_s) as max_fill_s,
-        min(epoch_ms(ts_utc)) as f0,
-        max(epoch_ms(ts_utc)) as f1
+        epoch_ms(min(ts_utc)) as f0,  -- epoch_ms is monotonic: the same as min(epoch_ms(..))
+        epoch_ms(max(ts_utc)) as f1
     from {{ ref('stg_trends') }}
     group by series, ingest_seq
 ),
