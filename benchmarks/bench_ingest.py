@@ -76,8 +76,9 @@ def bare_read_csv(path: Path) -> float:
     return best
 
 
-def timed_ingest(path: Path, work: Path) -> tuple[float, float, dict]:
-    """Wall seconds, peak RSS (MB) and the JSON summary of `thermopilot ingest` in a fresh state."""
+def timed_ingest(path: Path, work: Path) -> tuple[float, float, float, dict]:
+    """Wall seconds, CPU seconds (user + system, all threads), peak RSS (MB) and the JSON
+    summary of `thermopilot ingest` in a fresh state."""
     state = work / "state"
     shutil.rmtree(state, ignore_errors=True)
     site = work / "site.toml"
@@ -102,7 +103,8 @@ def timed_ingest(path: Path, work: Path) -> tuple[float, float, dict]:
     seconds = time.perf_counter() - t0
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"thermopilot ingest failed (exit {os.waitstatus_to_exitcode(status)})")
-    return seconds, usage.ru_maxrss / 1024, json.loads(summary.read_text())
+    cpu = usage.ru_utime + usage.ru_stime
+    return seconds, cpu, usage.ru_maxrss / 1024, json.loads(summary.read_text())
 
 
 def main() -> None:
@@ -120,7 +122,7 @@ def main() -> None:
     size_mb = data.stat().st_size / 2**20
     reference = bare_read_csv(data)
     with tempfile.TemporaryDirectory() as tmp:
-        seconds, peak_mb, summary = timed_ingest(data, Path(tmp))
+        seconds, cpu, peak_mb, summary = timed_ingest(data, Path(tmp))
     ratio = seconds / reference
     adds_up = summary["rows_in"] == summary["rows_kept"] + summary["rows_quarantined"]
     print(f"file: {lines:,} lines, {size_mb:.0f} MB")
@@ -129,6 +131,10 @@ def main() -> None:
         f"thermopilot ingest:   {seconds:.2f} s = {lines / seconds:,.0f} lines/s, "
         f"{ratio:.1f}x read_csv (target <= 10x, goal 5x), peak memory {peak_mb:.0f} MB "
         "(target <= 600 MB, goal 300 MB)"
+    )
+    # the wall time depends on what else the machine runs; the CPU time much less
+    print(
+        f"thermopilot ingest CPU: {cpu:.2f} s (user + system, all threads); load average {os.getloadavg()[0]:.1f}"
     )
     print(
         f"rows in {summary['rows_in']:,} = kept {summary['rows_kept']:,} + quarantined "
