@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -55,3 +56,41 @@ def test_short_real_fit_writes_json(
     assert m["trv_ch"] == 0 and m["wrong_sign_fraction"] == 0
     err = capsys.readouterr().err
     assert "epoch   1/2" in err and "eta" in err
+
+
+def _site_with(tmp_path: Path, fit_table: str) -> Path:
+    site = tmp_path / "site.toml"
+    text = SITE.read_text().split("[model]")[0]
+    site.write_text(text + "[model]\n[model.fit]\n" + fit_table)
+    return site
+
+
+def test_site_model_fit_settings_reach_the_config(tmp_path: Path) -> None:
+    from pipeline.cli.fit import _site_model_changes
+    from pipeline.site.config import load_site
+
+    site = _site_with(tmp_path, "fb_slope_max = 10\nbatch_size = 128\nthermal_mass = true\n")
+    changes = _site_model_changes(load_site(site), site)
+    assert changes == {"fb_slope_max": 10.0, "batch_size": 128, "thermal_mass": True}
+    assert isinstance(changes["fb_slope_max"], float)
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ("nope = 1\n", "model.fit.nope: not a model setting"),
+        ("seed = 3\n", "model.fit.seed: not a model setting"),  # the --seed flag's
+        ("batch_size = 1.5\n", "model.fit.batch_size: expected int"),
+        ("thermal_mass = 1\n", "model.fit.thermal_mass: expected bool"),
+        ("encoder_teacher_ratio = 2.0\n", "model.fit: encoder_teacher_ratio must be in [0, 1]"),
+    ],
+)
+def test_bad_site_model_fit_settings_name_the_key(tmp_path: Path, table: str, message: str) -> None:
+    from pipeline.cli import UsageError
+    from pipeline.cli.fit import _site_model_changes
+    from pipeline.site.config import load_site
+
+    site = _site_with(tmp_path, table)
+    with pytest.raises(UsageError, match=re.escape(message)) as e:
+        _site_model_changes(load_site(site), site)
+    assert str(site) in str(e.value)

@@ -26,6 +26,7 @@ def _randomised(
     thermal_mass: bool,
     fb_hidden: int,
     gru_outdoor: bool = True,
+    fb_slope_max: float = 1.5,
 ) -> torch.nn.Module:
     cfg = ModelConfig(
         variant=variant,
@@ -34,6 +35,7 @@ def _randomised(
         thermal_mass=thermal_mass,
         fb_hidden=fb_hidden,
         gru_outdoor=gru_outdoor,
+        fb_slope_max=fb_slope_max,
     )
     model = build_model(cfg).double().eval()
     g = torch.Generator().manual_seed(seed)
@@ -56,14 +58,15 @@ params = st.tuples(
     st.booleans(),  # thermal mass state
     st.sampled_from([0, 1, 3]),  # f_B hidden units (0: a plain non-negative gain)
     st.booleans(),  # GRU sees outdoor temperature
+    st.sampled_from([1.5, 30.0]),  # f_B's initial unit slopes (30: steep on/off units)
 )
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params, st.integers(0, D - 1), st.floats(1e-3, 20.0))
 def test_raising_any_load_never_lowers_any_temperature(p, step, delta) -> None:
-    variant, seed, scale, amp, mass, fb_hidden, gru_outdoor = p
-    model = _randomised(variant, seed, scale, mass, fb_hidden, gru_outdoor)
+    variant, seed, scale, amp, mass, fb_hidden, gru_outdoor, fb_slope_max = p
+    model = _randomised(variant, seed, scale, mass, fb_hidden, gru_outdoor, fb_slope_max)
     win = _windows(seed, 8, amp)
     u = win[:, E - 1 : E - 1 + D, 1].clone()
     with torch.no_grad():
@@ -84,7 +87,7 @@ def test_raising_any_load_never_lowers_any_temperature(p, step, delta) -> None:
 @settings(max_examples=60, deadline=None)
 @given(st.sampled_from(["pimodnn", "modnn_l"]), st.integers(0, 2**31 - 1), st.floats(0.01, 6.0))
 def test_jacobian_is_non_negative_for_any_parameters(variant, seed, scale) -> None:
-    model = _randomised(variant, seed, scale, True, 3)
+    model = _randomised(variant, seed, scale, True, 3, fb_slope_max=30.0 if seed % 2 else 1.5)
     jac = horizon_jacobian(model, _windows(seed, 6, 3.0))
     assert wrong_sign(jac)["wrong_sign_fraction"] == 0.0
     assert (

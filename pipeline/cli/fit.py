@@ -80,10 +80,50 @@ def _load_inputs(args: argparse.Namespace) -> tuple[Any, Any]:
     return site, clean
 
 
-def _model_config(args: argparse.Namespace) -> Any:
+# ModelConfig fields that the fit's flags set, so a site file's [model.fit] may not.
+_FLAG_FIELDS = ("variant", "seed", "threads")
+
+
+def _site_model_changes(site: Any, site_path: Path) -> dict[str, Any]:
+    """The site file's [model.fit] settings, checked against ModelConfig's fields and types."""
+    import dataclasses
+
     from pipeline.modnn.config import ModelConfig
 
-    changes: dict[str, Any] = {"variant": args.variant, "seed": args.seed, "threads": args.threads}
+    defaults = ModelConfig()
+    names = {f.name for f in dataclasses.fields(ModelConfig)} - set(_FLAG_FIELDS)
+    changes: dict[str, Any] = {}
+    for key, value in site.model.fit.items():
+        where = f"{site_path}: model.fit.{key}"
+        if key not in names:
+            raise UsageError(
+                f"{where}: not a model setting (expected one of {', '.join(sorted(names))})"
+            )
+        default = getattr(defaults, key)
+        if isinstance(default, bool) or isinstance(value, bool):
+            ok = isinstance(default, bool) and isinstance(value, bool)
+        elif isinstance(default, float):
+            ok = isinstance(value, int | float)
+            value = float(value)
+        else:  # int, or None for an optional number
+            ok = isinstance(value, int) or (default is None and isinstance(value, float))
+        if not ok:
+            raise UsageError(f"{where}: expected {type(default).__name__}, got {value!r}")
+        changes[key] = value
+    try:
+        ModelConfig(**changes)
+    except ValueError as e:
+        raise UsageError(f"{site_path}: model.fit: {e}") from e
+    return changes
+
+
+def _model_config(args: argparse.Namespace, site: Any = None) -> Any:
+    from pipeline.modnn.config import ModelConfig
+
+    changes: dict[str, Any] = {}
+    if site is not None:
+        changes.update(_site_model_changes(site, args.site))
+    changes.update({"variant": args.variant, "seed": args.seed, "threads": args.threads})
     if args.epochs is not None:
         changes["epochs"] = args.epochs
     if args.patience is not None:
@@ -126,7 +166,7 @@ def _summary_line(out: dict[str, Any]) -> str:
 
 def run_fit(args: argparse.Namespace) -> int:
     site, clean = _load_inputs(args)
-    cfg = _model_config(args)
+    cfg = _model_config(args, site)
     spans = _split(args, clean)
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")

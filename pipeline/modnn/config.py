@@ -46,6 +46,10 @@ class ModelConfig:
     # conductance instead); Table A1's look-back "window length 8" is for a feed-forward f_E.
     fa_hidden: int = 16
     fb_hidden: int = 3
+    # Initial input slopes of f_B's units: 0.5..fb_slope_max in model units of load (geometric
+    # when above 1.5). A large value starts some units as soft on/off steps of the load, which
+    # the optimiser otherwise reaches only slowly. 1.5: the paper's evenly spread units.
+    fb_slope_max: float = 1.5
     fe_hidden: int = 16
     lstm_hidden: int = 24  # the plain LSTM baseline
     encoder_len: int = STEPS_PER_DAY
@@ -87,6 +91,8 @@ class ModelConfig:
         for name in ("encoder_len", "decoder_len", "epochs", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.fb_slope_max < 0.5:
+            raise ValueError(f"fb_slope_max must be >= 0.5, got {self.fb_slope_max}")
         if not 0.0 <= self.encoder_teacher_ratio <= 1.0:
             raise ValueError("encoder_teacher_ratio must be in [0, 1]")
 

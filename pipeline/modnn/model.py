@@ -42,6 +42,7 @@ and feed x into the GRU as the paper's f_E(x, w) does: nothing then controls the
 
 from __future__ import annotations
 
+import math
 from typing import cast
 
 import torch
@@ -59,12 +60,24 @@ _MARGIN = 0.95  # bound on the summed feedback gains: keeps dx'/dx >= 0.05 despi
 class ScalarNet(nn.Module):
     """R -> R, 1-H-1 with tanh: non-decreasing (weights >= 0) when `monotone`, else free."""
 
-    def __init__(self, hidden: int, monotone: bool, zero_at_zero: bool, w1: float, w2: float):
+    def __init__(
+        self,
+        hidden: int,
+        monotone: bool,
+        zero_at_zero: bool,
+        w1: float,
+        w2: float,
+        spread_max: float = 1.5,
+    ):
         super().__init__()
         self.monotone, self.zero_at_zero, self.linear = monotone, zero_at_zero, hidden == 0
         if self.linear:  # hidden == 0: a (non-negative) gain, the simplest monotone map
             hidden, w1 = 1, w1 * w2
-        spread = torch.linspace(0.5, 1.5, hidden)  # distinct units, deterministic
+        # distinct units, deterministic: input slopes w1 x 0.5..spread_max (geometric beyond 1.5)
+        if spread_max == 1.5 or hidden == 1:
+            spread = torch.linspace(0.5, 1.5, hidden)
+        else:
+            spread = torch.logspace(math.log10(0.5), math.log10(spread_max), hidden)
         if monotone:  # raw parameters pass through softplus
             self.w1 = nn.Parameter(torch.log(torch.expm1(w1 * spread)))
             self.w2 = nn.Parameter(torch.log(torch.expm1(torch.full((hidden,), w2))))
@@ -116,7 +129,9 @@ class PIModNN(nn.Module):
         self.cfg = cfg
         self.constrained = cfg.constrained
         self.f_a = ScalarNet(cfg.fa_hidden, cfg.constrained, False, w1=0.5, w2=0.05)
-        self.f_b = ScalarNet(cfg.fb_hidden, cfg.constrained, True, w1=1.0, w2=0.3)
+        self.f_b = ScalarNet(
+            cfg.fb_hidden, cfg.constrained, True, w1=1.0, w2=0.3, spread_max=cfg.fb_slope_max
+        )
         # f_E: GRU disturbance module; the unconstrained variants also feed it x (paper f_E(x, w)).
         self.w_cols = slice(0 if cfg.gru_outdoor else 1, N_W)  # columns of w the GRU sees
         n_in = N_W - self.w_cols.start + (0 if cfg.constrained else 1)

@@ -117,6 +117,10 @@ class Actuators(_Strict):
 class ModelSettings(_Strict):
     mae_threshold_c: float = 0.5  # gate of the consistency report
     load_levels_kw: tuple[float, ...] = TRV_LEVELS_KW  # TRV sweep
+    # `[model.fit]`: model settings (fields of pipeline/modnn/config.py's ModelConfig) for this
+    # site's `thermopilot fit`, e.g. `fb_slope_max = 10.0`; the CLI checks names and types.
+    # Empty: the defaults. The variant, seed and threads are the CLI's flags.
+    fit: dict[str, bool | int | float] = {}
 
 
 class Cleaning(_Strict):
