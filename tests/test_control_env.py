@@ -20,7 +20,7 @@ from pipeline.control.envs import ENV_ID, EnvSource, ZoneEnv, ZoneVecEnv
 from pipeline.control.episodes import EPISODE_STEPS, measured_transitions
 from pipeline.control.replay import HybridReplayBuffer
 from pipeline.hvac import agent_io
-from pipeline.hvac.ahu import clip_arrays
+from pipeline.hvac.ahu import clip_arrays, mixed_temp_c
 from pipeline.site.config import load_site
 from tests.control_fixtures import SITE_FILE, zone
 
@@ -79,17 +79,52 @@ def test_default_preset_changes_only_energy_and_comfort_weights() -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(arrays(np.float64, (16, 3), elements=st.floats(-1, 1)), st.floats(0, 23.75))
-def test_actions_always_land_inside_the_site_bounds(action, hour) -> None:
+@given(
+    arrays(np.float64, (16, 3), elements=st.floats(-1, 1)),
+    st.floats(0, 23.75),
+    st.floats(15, 32),
+    st.floats(-10, 40),
+)
+def test_actions_always_land_inside_the_site_bounds(action, hour, zone_c, out_c) -> None:
     lim = load_site(SITE_FILE).actuators
     occupied = np.full(16, 6 <= hour < 18)
-    q_sup, q_out, t_sup = clip_arrays(*agent_io.to_setpoints(action, lim), lim, occupied, True)
+    wanted = agent_io.to_setpoints(action, lim, zone_c, out_c, occupied)
+    q_sup, q_out, t_sup = clip_arrays(*wanted, lim, occupied, True)
     q_min = lim.supply_airflow_min_occupied_m3s if 6 <= hour < 18 else 0.0
     assert (q_sup >= q_min).all() and (q_sup <= lim.supply_airflow_max_m3s).all()
     assert (q_out >= 0).all() and (q_out <= q_sup).all()
     assert ((t_sup >= lim.supply_temp_min_c) & (t_sup <= lim.supply_temp_max_c)).all()
     if 6 <= hour < 18:  # minimum outdoor air while occupied
         assert (q_out >= min(lim.min_outdoor_airflow_m3s, q_min)).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    arrays(np.float64, (8, 3), elements=st.floats(-0.75, 1)),
+    st.booleans(),
+    st.floats(18, 30),
+    st.floats(5, 35),
+)
+def test_supply_action_is_relative_to_the_mixed_air(action, occupied, zone_c, out_c) -> None:
+    lim = load_site(SITE_FILE).actuators
+    occ = np.full(8, occupied)
+    q_sup, q_out, t_sup = agent_io.to_setpoints(action, lim, zone_c, out_c, occ)
+    run = clip_arrays(q_sup, q_out, t_sup, lim, occ, True)
+    mix = np.clip(mixed_temp_c(run[0], run[1], zone_c, out_c), 12.8, 32.2)
+    off = np.abs(action[:, 2]) < agent_io.COIL_OFF_BAND
+    assert np.allclose(t_sup[off], mix[off])  # coil off at one fixed action
+    assert (
+        t_sup[action[:, 2] <= -agent_io.COIL_OFF_BAND] <= mix[action[:, 2] <= -0.1] + 1e-9
+    ).all()
+    ends = agent_io.to_setpoints(
+        np.array([[0.5, 0.5, -1.0], [0.5, 0.5, 1.0]]), lim, zone_c, out_c, occ[:2]
+    )
+    assert ends[2] == pytest.approx([lim.supply_temp_min_c, lim.supply_temp_max_c])
+    # the inverse gives the action back (airflows above the off band, supply off the band)
+    back = agent_io.from_setpoints(np.stack([q_sup, q_out, t_sup], -1), lim, zone_c, out_c, occ)
+    inside = (mix > lim.supply_temp_min_c + 0.5) & (mix < lim.supply_temp_max_c - 0.5)
+    keep = ~off & inside & (q_sup >= run[0] - 1e-12) & (q_out <= q_sup)
+    assert np.allclose(back[keep], action[keep], atol=1e-9)
 
 
 def test_check_env_passes(env_zone) -> None:

@@ -106,14 +106,11 @@ def policy_term_scales(
 def measured_term_scales(data: EpisodeData, source: EnvSource) -> dict[str, float]:
     """The same table on the logged (baseline) operation of the train span."""
     from pipeline.control.core import step_reward
-    from pipeline.hvac import agent_io
     from pipeline.modnn.windows import X
 
-    f, air = data.features, data.air_side
+    f = data.features
     rows = logged_rows(data)
-    limits = data.site.actuators
-    act = agent_io.from_setpoints(air[rows], limits)
-    prev = agent_io.from_setpoints(air[rows - 1], limits)
+    act, prev = data.logged_actions(rows), data.logged_actions(rows - 1)
     terms, _ = step_reward(
         source.weights,
         data.site,

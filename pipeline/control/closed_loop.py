@@ -25,6 +25,7 @@ from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import bounds_array, local_hour, occupied_array
 from pipeline.hvac.policy_controller import Policy, PolicyController
+from pipeline.hvac.prior_policy import prior_action
 from pipeline.modnn.stepper import ZoneStepper
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import FEATURES, Spans, X
@@ -102,7 +103,14 @@ def run_on_site(controller: Controller, site: SiteConfig, plan: EvaluationPlan) 
 def smoothness(truth: pd.DataFrame, site: SiteConfig) -> float:
     """Mean of sum |a_t - a_{t-1}| in normalised actions (the reward's l_r)."""
     cols = ["supply_airflow_m3s", "outdoor_airflow_m3s", "supply_temp_c"]
-    a = agent_io.from_setpoints(truth[cols].to_numpy(float), site.actuators)
+    hours = truth["local_time"].map(local_hour).to_numpy(float)
+    a = agent_io.from_setpoints(
+        truth[cols].to_numpy(float),
+        site.actuators,
+        truth["zone_temp_c"].to_numpy(float),
+        truth["outdoor_temp_c"].to_numpy(float),
+        occupied_array(hours, site.comfort),
+    )
     return float(np.abs(np.diff(a, axis=0)).sum(axis=1).mean()) if len(a) > 1 else 0.0
 
 
@@ -232,6 +240,9 @@ def evaluate_agent(
         "agent": lambda: PolicyController(policy, site.comfort, site.actuators)
     }
     controllers |= {k: (lambda c=c: c) for k, c in baselines(site).items()}
+    controllers["prior_rules"] = lambda: PolicyController(
+        lambda obs: prior_action(obs, site.comfort, site.actuators), site.comfort, site.actuators
+    )
     runs = {name: run_on_site(make(), site, plan) for name, make in controllers.items()}
     k = {name: kpis(df, site) for name, df in runs.items()}
     history = history_before(clean, plan.start, site.site.timezone, bundle.config.encoder_len)
@@ -240,6 +251,7 @@ def evaluate_agent(
         for name, make in controllers.items()
         if name != "baseline_economizer"
     }
+    r = k["prior_rules"]
     a, b, e = k["agent"], k["baseline"], k["baseline_economizer"]
     per_day = _per_day(runs, fan_design_m3s(site))
     return {
@@ -260,6 +272,10 @@ def evaluate_agent(
         "agent_electric_kwh": a["electric_kwh"],
         "baseline_electric_kwh": b["electric_kwh"],
         "electric_saving_fraction": _saving(a["electric_kwh"], b["electric_kwh"]),
+        # the rules the actor was regularised towards, on the same days: what SAC added to them
+        "prior_rules_saving_fraction": _saving(r["coil_energy_kwh"], b["coil_energy_kwh"]),
+        "prior_rules_violation_ch_per_day": r["comfort_violation_ch_per_day"],
+        "saving_fraction_vs_prior_rules": _saving(a["coil_energy_kwh"], r["coil_energy_kwh"]),
         "kpis": k,
         "model_gap": {"in_model": in_model, "on_site": {n: k[n] for n in in_model}},
         "generalisation": generalisation(runs, site, train_range_c),

@@ -41,8 +41,9 @@ def apply_action(
     action: np.ndarray, site: SiteConfig, temp_c: np.ndarray, t_out_c: np.ndarray, hour: np.ndarray
 ) -> AirSide:
     limits = site.actuators
-    wanted = agent_io.to_setpoints(action, limits)
-    applied = clip_arrays(*wanted, limits, occupied_array(hour, site.comfort), min_outdoor_air=True)
+    occupied = occupied_array(hour, site.comfort)
+    wanted = agent_io.to_setpoints(action, limits, temp_c, t_out_c, occupied)
+    applied = clip_arrays(*wanted, limits, occupied, min_outdoor_air=True)
     q_sup, q_out, t_set = applied
     t_mix = mixed_temp_c(q_sup, q_out, temp_c, t_out_c)
     t_sup = coil_deadband(t_set, t_mix)  # the clip's cut is l_a; the deadband is the AHU's own
@@ -115,8 +116,9 @@ class ZoneCore:
         self.starts = np.zeros(self.num_envs, dtype=np.int64)
 
     def _support(self) -> tuple[np.ndarray, np.ndarray]:
-        air = self.data.air_side[self.data.spans.train.start : self.data.spans.train.stop]
-        a = agent_io.from_setpoints(air[np.isfinite(air).all(1)], self.data.site.actuators)
+        rows = np.arange(self.data.spans.train.start, self.data.spans.train.stop)
+        a = self.data.logged_actions(rows)
+        a = a[np.isfinite(a).all(1)]
         return np.clip(a.min(0), -1, 1), np.clip(a.max(0), -1, 1)
 
     def seed_rng(self, seed: int) -> None:
@@ -133,8 +135,7 @@ class ZoneCore:
         ]
         self.t = 0
         self.temp = d.features[self.starts, X].astype(float)
-        logged = d.air_side[self.starts - 1]
-        prev = agent_io.from_setpoints(logged, d.site.actuators)
+        prev = d.logged_actions(self.starts - 1)
         self.prev_action = np.where(np.isfinite(prev), np.clip(prev, -1, 1), 0.0)
         return self._obs(self.starts)
 

@@ -18,6 +18,7 @@ import pandas as pd
 from pipeline.constants import STEPS_PER_DAY
 from pipeline.control.reward import RewardWeights
 from pipeline.hvac import agent_io
+from pipeline.hvac.comfort import occupied_array
 from pipeline.modnn.windows import FEATURES, OCC, SOLAR, T_OUT, W_SLICE, Spans, X, segment_ids
 from pipeline.site.config import SiteConfig
 
@@ -50,6 +51,17 @@ class EpisodeData:
 
     def episode_disturbances(self, starts: np.ndarray, steps: int = EPISODE_STEPS) -> np.ndarray:
         return self.disturbances[starts[:, None] + np.arange(steps)[None, :]]
+
+    def logged_actions(self, rows: np.ndarray) -> np.ndarray:
+        """(len(rows), 3) the logged air side as normalised actions (NaN where not logged)."""
+        site, f = self.site, self.features
+        return agent_io.from_setpoints(
+            self.air_side[rows],
+            site.actuators,
+            f[rows, X],
+            f[rows, T_OUT],
+            occupied_array(self.local_hour[rows], site.comfort),
+        )
 
     def start_days(self) -> list[str]:
         """Local dates of the possible episode starts (to show they avoid the test span)."""
@@ -130,10 +142,10 @@ def measured_transitions(data: EpisodeData, weights: RewardWeights) -> MeasuredT
     from pipeline.control.core import step_reward  # the one reward of the environment
 
     rows = logged_rows(data)
-    f, air = data.features, data.air_side
-    limits, comfort = data.site.actuators, data.site.comfort
-    act = np.clip(agent_io.from_setpoints(air[rows], limits), -1.0, 1.0)
-    prev = np.clip(agent_io.from_setpoints(air[rows - 1], limits), -1.0, 1.0)
+    f = data.features
+    comfort = data.site.comfort
+    act = np.clip(data.logged_actions(rows), -1.0, 1.0)
+    prev = np.clip(data.logged_actions(rows - 1), -1.0, 1.0)
     w = f[rows, W_SLICE]
     obs = agent_io.observation(
         f[rows, X], w[:, W_OUT], w[:, W_SOLAR], w[:, W_OCC], data.local_hour[rows], prev, comfort

@@ -135,6 +135,9 @@ def report_markdown(out: dict[str, Any]) -> str:
             f"- coil energy saving against the baseline: **{out['saving_fraction']:.1%}** "
             f"(against the baseline with economizer: {out['saving_fraction_vs_economizer']:.1%}); "
             f"electric (coil / COP {out['assumptions']['cop']:g} + fan): {out['electric_saving_fraction']:.1%}",
+            f"- the rules the actor was regularised towards, alone: "
+            f"{out['prior_rules_saving_fraction']:.1%} at {out['prior_rules_violation_ch_per_day']:.3f} "
+            f"°C·h/day (the agent against them: {out['saving_fraction_vs_prior_rules']:.1%})",
             f"- comfort: agent {out['agent_violation_ch_per_day']:.3f} °C·h/day, limit "
             f"{out['comfort_limit_ch_per_day']:.3f} (max of the baseline's and the site's rule)",
             f"- inside the learned model: agent {gap['in_model']['agent']['coil_energy_kwh']:.1f} kWh at "

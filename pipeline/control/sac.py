@@ -14,12 +14,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from pipeline.control.envs import EnvSource, ZoneVecEnv
 from pipeline.control.episodes import EPISODE_STEPS, measured_transitions
+from pipeline.control.prior_sac import PriorFn, PriorSAC
 from pipeline.control.replay import HybridReplayBuffer
+from pipeline.hvac.prior_policy import prior_action
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,13 @@ class SacConfig:
     so SB3's default start of 1.0 would drown them in the entropy bonus for most of training"""
     reward: str = "default"
     """reward preset: `default` (energy term balanced) or `paper` (Table A3 as printed)"""
+    prior: str = "rules"
+    """policy the actor is regularised towards (`control/prior_sac.py`): `rules` (economizer,
+    night flushing, cooling near the upper bound: `hvac/prior_policy.py`) or `none` (plain SAC)"""
+    prior_weight: float = 0.4
+    """w of the actor's pull towards the prior (the Q term is normalised to O(1)); 0: none"""
+    prior_noise: float = 0.3
+    """std of the Gaussian noise on the prior's actions during the warm-up"""
     seed: int = 0
     threads: int = 2
 
@@ -109,11 +117,11 @@ class Progress(BaseCallback):
         self._n = 0
 
 
-def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[SAC, ZoneVecEnv]:
+def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[PriorSAC, ZoneVecEnv]:
     env = ZoneVecEnv(source, cfg.num_envs, seed=cfg.seed)
     env.seed(cfg.seed)
     measured = measured_transitions(source.data, source.weights) if cfg.measured_share else None
-    agent = SAC(
+    agent = PriorSAC(
         "MlpPolicy",
         env,
         learning_rate=cfg.learning_rate,
@@ -131,8 +139,28 @@ def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[SAC, ZoneVecEnv]:
         seed=cfg.seed,
         device="cpu",
         verbose=0,
+        prior=prior_fn(source, cfg.prior),
+        prior_weight=cfg.prior_weight,
+        prior_noise=cfg.prior_noise,
     )
     return agent, env
+
+
+PRIORS = ("rules", "none")
+
+
+def prior_fn(source: EnvSource, name: str) -> PriorFn | None:
+    """The prior policy of the environment's site, by name."""
+    if name == "none":
+        return None
+    if name != "rules":
+        raise ValueError(f"unknown prior {name!r}; expected one of {PRIORS}")
+    site = source.data.site
+
+    def rules(obs: np.ndarray) -> np.ndarray:
+        return prior_action(obs, site.comfort, site.actuators)
+
+    return rules
 
 
 def train_agent(
@@ -140,7 +168,7 @@ def train_agent(
     cfg: SacConfig,
     report: Callable[[dict[str, Any]], None] = lambda row: None,
     every: int = 20_000,
-) -> tuple[SAC, list[dict[str, Any]]]:
+) -> tuple[PriorSAC, list[dict[str, Any]]]:
     """Train SAC in the model; returns the agent and its learning curve."""
     prev = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)

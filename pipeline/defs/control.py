@@ -99,6 +99,9 @@ class AgentConfig(dg.Config):
     margin_c: float | None = None
     action_support: bool | None = None
     reward: str | None = None
+    prior: str | None = None  # "rules" (the default) or "none": plain SAC
+    prior_weight: float | None = None
+    prior_noise: float | None = None
     threads: int | None = None  # torch threads (default 2; 1 when runs share the cores)
     seed: int = 0
 

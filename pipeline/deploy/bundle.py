@@ -79,8 +79,10 @@ def bundle_spec(site: SiteConfig) -> dict[str, Any]:
         "observation": list(agent_io.OBS_NAMES),
         "action": ["supply_airflow", "outdoor_airflow", "supply_temp"],
         "action_mapping": f"airflows: a < {agent_io.OFF_BELOW} is off, then linear to Q_max m3/s; "
-        "T_sup: (a + 1) / 2 over [T_min, T_max] degC; then Table 2 by local time, "
-        "Q_out <= Q_sup, the minimum outdoor air while occupied",
+        f"then Table 2 by local time, Q_out <= Q_sup, the minimum outdoor air while occupied; "
+        f"T_sup relative to the mixed air of those airflows: |a| < {agent_io.COIL_OFF_BAND} is "
+        "the mixed air (coil off), below it linear down to T_min at -1, above it up to T_max at +1; "
+        "a setpoint within 1 K of the mixed air leaves the coils off",
         "comfort": site.comfort.model_dump(),
         "actuators": site.actuators.model_dump(),
         "units": units,

@@ -29,7 +29,7 @@ from pipeline.constants import STEP_MINUTES
 from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import AhuAction, SiteObservation
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
-from pipeline.hvac.comfort import local_hour
+from pipeline.hvac.comfort import local_hour, occupied_array
 from pipeline.hvac.policy_controller import setpoints
 from pipeline.site.config import Actuators, Comfort
 from pipeline.site.units import to_si
@@ -195,31 +195,19 @@ class DeployedController:
             site_obs, reasons = self._read(observation, now)
             a = None if reasons else self._policy(site_obs, reasons)
             hour = local_hour(site_obs.local_time)
+            temps = (site_obs.zone_temp_c, site_obs.outdoor_temp_c)
+            occupied = occupied_array(np.array([hour]), self.comfort)
             if a is not None:
-                wanted = agent_io.to_setpoints(a, self.limits)
-                action = setpoints(
-                    a,
-                    hour,
-                    self.comfort,
-                    self.limits,
-                    site_obs.zone_temp_c,
-                    site_obs.outdoor_temp_c,
-                )
+                wanted = agent_io.to_setpoints(a, self.limits, *temps, occupied)
+                action = setpoints(a, hour, self.comfort, self.limits, *temps)
                 self.prev, decided = a, "policy"
                 raw = (float(wanted[0][0]), float(wanted[1][0]), float(wanted[2][0]))
             else:
                 fb = self.fallback.act(site_obs)
-                action = setpoints(
-                    agent_io.from_setpoints(
-                        [[fb.supply_airflow_m3s, fb.outdoor_airflow_m3s, fb.supply_temp_c]],
-                        self.limits,
-                    )[0],
-                    hour,
-                    self.comfort,
-                    self.limits,
-                )
                 raw = (fb.supply_airflow_m3s, fb.outdoor_airflow_m3s, fb.supply_temp_c)
-                self.prev = np.clip(agent_io.from_setpoints([raw], self.limits)[0], -1, 1)
+                fb_action = agent_io.from_setpoints([raw], self.limits, *temps, occupied)[0]
+                action = setpoints(fb_action, hour, self.comfort, self.limits, *temps)
+                self.prev = np.clip(fb_action, -1, 1)
                 decided = "fallback"
             return self._result(action, raw, decided, reasons)
         except Exception as e:  # the last line of defence: a bounded, safe action, and why

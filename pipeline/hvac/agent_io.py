@@ -2,7 +2,8 @@
 closed-loop controller and the deployable bundle (so one policy runs on all three):
 
 - actions in [-1, 1]^3 <-> supply airflow, outdoor airflow, supply temperature over the site's
-  `[actuators]` ranges (`to_setpoints`);
+  `[actuators]` ranges (`to_setpoints`); the supply temperature relative to the mixed air, so
+  "coil off" is one fixed action (0) whatever the weather;
 - the observation vector (`observation`): zone and outdoor temperature, solar, occupancy, local
   time of day, the `[comfort]` bounds now and 1, 2, 4 h ahead, and the previous action. No
   forecasts: everything is known to a controller at the time it acts.
@@ -15,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pipeline.hvac.ahu import clip_arrays, mixed_temp_c
 from pipeline.hvac.comfort import bounds_array
 from pipeline.site.config import Actuators, Comfort
 
@@ -53,25 +55,70 @@ def _airflow_action(q: np.ndarray, q_max: float) -> np.ndarray:
     return np.where(q > 0.0, OFF_BELOW + q / q_max * (1.0 - OFF_BELOW), (OFF_BELOW - 1.0) / 2.0)
 
 
-def to_setpoints(action: ArrayLike, limits: Actuators) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+# The supply-temperature action is relative to the mixed air the AHU will see: inside
+# +-COIL_OFF_BAND the supply is the mixed air (both coils off); below it the supply falls
+# linearly to the coldest setpoint at -1, above it rises to the warmest at +1. With an absolute
+# setpoint "coil off" would sit at an action that moves with the outdoor and zone temperatures
+# (a 1 K deadband is 0.05 of the action range), and the economizer and night flushing need it
+# every hour: a learned policy that misses it by a little heats the outdoor air it flushes with.
+COIL_OFF_BAND = 0.1
+
+
+def _mix_for(
+    q_sup: np.ndarray,
+    q_out: np.ndarray,
+    limits: Actuators,
+    zone_c: ArrayLike,
+    out_c: ArrayLike,
+    occupied: ArrayLike,
+) -> np.ndarray:
+    """The mixed air at the airflows the AHU runs after the site's clip, in the supply range."""
+    t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
+    q_run, q_out_run, _ = clip_arrays(q_sup, q_out, t_lo, limits, occupied, min_outdoor_air=True)
+    return np.clip(mixed_temp_c(q_run, q_out_run, zone_c, out_c), t_lo, t_hi)
+
+
+def to_setpoints(
+    action: ArrayLike,
+    limits: Actuators,
+    zone_temp_c: ArrayLike,
+    outdoor_temp_c: ArrayLike,
+    occupied: ArrayLike,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """[-1, 1]^3 -> (Q_sup, Q_out in [0, Q_max] m3/s, T_sup in [T_min, T_max] degC): airflows
-    0 below OFF_BELOW then linear, T_sup linear. Values above 1 map above the ranges (the clip
-    and the action penalty see them)."""
+    0 below OFF_BELOW then linear; T_sup from the mixed air of the clipped airflows (at these
+    zone and outdoor temperatures, occupied or not), see COIL_OFF_BAND. Values beyond +-1 map
+    beyond the ranges (the clip and the action penalty see them)."""
     a = np.asarray(action, dtype=float).reshape(-1, N_ACTIONS)
     q_max = limits.supply_airflow_max_m3s
     t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
-    t_sup = t_lo + (a[:, 2] + 1.0) / 2.0 * (t_hi - t_lo)
-    return _airflow(a[:, 0], q_max), _airflow(a[:, 1], q_max), t_sup
+    q_sup, q_out = _airflow(a[:, 0], q_max), _airflow(a[:, 1], q_max)
+    mix = _mix_for(q_sup, q_out, limits, zone_temp_c, outdoor_temp_c, occupied)
+    down = np.maximum(-a[:, 2] - COIL_OFF_BAND, 0.0) / (1.0 - COIL_OFF_BAND)
+    up = np.maximum(a[:, 2] - COIL_OFF_BAND, 0.0) / (1.0 - COIL_OFF_BAND)
+    return q_sup, q_out, mix - down * (mix - t_lo) + up * (t_hi - mix)
 
 
-def from_setpoints(setpoints: ArrayLike, limits: Actuators) -> np.ndarray:
-    """The inverse of `to_setpoints`: (N, 3) logged Q_sup, Q_out [m3/s], T_sup [degC] as
-    normalised actions (N, 3); a zero airflow maps to the middle of the "off" band."""
+def from_setpoints(
+    setpoints: ArrayLike,
+    limits: Actuators,
+    zone_temp_c: ArrayLike,
+    outdoor_temp_c: ArrayLike,
+    occupied: ArrayLike,
+) -> np.ndarray:
+    """The inverse of `to_setpoints`: (N, 3) logged Q_sup, Q_out [m3/s], T_sup [degC] at these
+    zone and outdoor temperatures as normalised actions (N, 3); a zero airflow maps to the middle
+    of the "off" band, a supply at the mixed air to 0."""
     sp = np.asarray(setpoints, dtype=float).reshape(-1, N_ACTIONS)
     q_max = limits.supply_airflow_max_m3s
     t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
-    t = 2.0 * (sp[:, 2] - t_lo) / (t_hi - t_lo) - 1.0
-    return np.stack([_airflow_action(sp[:, 0], q_max), _airflow_action(sp[:, 1], q_max), t], -1)
+    mix = _mix_for(sp[:, 0], sp[:, 1], limits, zone_temp_c, outdoor_temp_c, occupied)
+    t = sp[:, 2]
+    band = 1.0 - COIL_OFF_BAND
+    cold = -(COIL_OFF_BAND + band * (mix - t) / np.maximum(mix - t_lo, 1e-9))
+    warm = COIL_OFF_BAND + band * (t - mix) / np.maximum(t_hi - mix, 1e-9)
+    a_t = np.where(t < mix, cold, np.where(t > mix, warm, 0.0))
+    return np.stack([_airflow_action(sp[:, 0], q_max), _airflow_action(sp[:, 1], q_max), a_t], -1)
 
 
 def _temp(t: ArrayLike) -> np.ndarray:

@@ -30,18 +30,18 @@ def setpoints(
     hour: float,
     comfort: Comfort,
     limits: Actuators,
-    zone_temp_c: float | None = None,
-    outdoor_temp_c: float | None = None,
+    zone_temp_c: float,
+    outdoor_temp_c: float,
 ) -> AhuAction:
-    """A normalised action as the AHU setpoints the site accepts at this local hour; with the
-    zone and outdoor temperatures, a supply setpoint inside the coil deadband around the mixed
-    air becomes the mixed air (both coils off), as in the training environment."""
-    wanted = agent_io.to_setpoints(action, limits)
+    """A normalised action as the AHU setpoints the site accepts at this local hour and these
+    zone and outdoor temperatures (the supply action is relative to the mixed air); a supply
+    setpoint inside the coil deadband around the mixed air becomes the mixed air (both coils
+    off), as in the training environment."""
     occupied = occupied_array(np.array([hour]), comfort)
+    wanted = agent_io.to_setpoints(action, limits, zone_temp_c, outdoor_temp_c, occupied)
     q_sup, q_out, t_sup = clip_arrays(*wanted, limits, occupied, min_outdoor_air=True)
-    if zone_temp_c is not None and outdoor_temp_c is not None:
-        t_sup = coil_deadband(t_sup, mixed_temp_c(q_sup, q_out, zone_temp_c, outdoor_temp_c))
-        t_sup = np.clip(t_sup, limits.supply_temp_min_c, limits.supply_temp_max_c)
+    t_sup = coil_deadband(t_sup, mixed_temp_c(q_sup, q_out, zone_temp_c, outdoor_temp_c))
+    t_sup = np.clip(t_sup, limits.supply_temp_min_c, limits.supply_temp_max_c)
     return AhuAction(float(q_sup[0]), float(q_out[0]), float(t_sup[0]))
 
 

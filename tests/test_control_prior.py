@@ -1,0 +1,141 @@
+"""The rule-based prior policy (hvac/prior_policy.py) and SAC regularised towards it
+(control/prior_sac.py): each rule where it applies, and the pull actually pulling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from stable_baselines3 import SAC
+
+from pipeline.control.envs import EnvSource
+from pipeline.control.sac import SacConfig, make_agent, prior_fn, train_agent
+from pipeline.hvac import agent_io
+from pipeline.hvac.ahu import coil_deadband, mixed_temp_c, supply_load_w
+from pipeline.hvac.comfort import occupied_array
+from pipeline.hvac.prior_policy import prior_action, prior_setpoints
+from pipeline.site.config import load_site
+from tests.control_fixtures import SITE_FILE, zone
+
+SITE = load_site(SITE_FILE)
+LIM, COMFORT = SITE.actuators, SITE.comfort
+
+
+def rules(zone_c: float, outdoor_c: float, hour: float) -> tuple[float, float, float]:
+    q, q_out, t = prior_setpoints(
+        np.array([zone_c]), np.array([outdoor_c]), np.array([hour]), COMFORT, LIM
+    )
+    return float(q[0]), float(q_out[0]), float(t[0])
+
+
+def coil_w(zone_c: float, outdoor_c: float, sp: tuple[float, float, float]) -> float:
+    q, q_out, t_set = sp
+    t_mix = mixed_temp_c(q, q_out, zone_c, outdoor_c)
+    return float(supply_load_w(q, coil_deadband(t_set, t_mix), t_mix))
+
+
+def test_night_flush_runs_outdoor_air_with_the_coil_off() -> None:
+    sp = rules(zone_c=25.0, outdoor_c=18.0, hour=2.0)
+    assert sp[0] == LIM.supply_airflow_max_m3s and sp[1] == sp[0]
+    assert coil_w(25.0, 18.0, sp) == 0.0
+
+
+def test_no_flush_when_the_outdoor_air_is_not_cool_enough_or_the_zone_is_cool() -> None:
+    assert rules(zone_c=25.0, outdoor_c=24.0, hour=2.0)[0] == 0.0  # fan off
+    assert rules(zone_c=22.0, outdoor_c=15.0, hour=2.0)[0] == 0.0  # pre-cooled already
+
+
+def test_occupied_hot_outdoor_cools_with_minimum_outdoor_air() -> None:
+    q, q_out, t_sup = rules(zone_c=24.0, outdoor_c=32.0, hour=14.0)
+    assert q == pytest.approx(LIM.supply_airflow_max_m3s)
+    assert q_out == pytest.approx(LIM.min_outdoor_airflow_m3s)
+    assert t_sup == pytest.approx(LIM.supply_temp_min_c)
+
+
+def test_occupied_economizer_uses_outdoor_air_before_the_coil() -> None:
+    sp = rules(zone_c=23.6, outdoor_c=18.0, hour=10.0)  # some cooling needed, cool outside
+    assert sp[1] == pytest.approx(sp[0]) and coil_w(23.6, 18.0, sp) == 0.0
+
+
+def test_occupied_comfortable_zone_gets_minimum_air_and_no_coil() -> None:
+    sp = rules(zone_c=22.8, outdoor_c=30.0, hour=10.0)
+    assert sp[0] == pytest.approx(LIM.supply_airflow_min_occupied_m3s)
+    assert coil_w(22.8, 30.0, sp) == 0.0
+
+
+def test_cold_zone_is_heated() -> None:
+    _, _, t_sup = rules(zone_c=21.0, outdoor_c=10.0, hour=10.0)
+    assert t_sup > 21.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(10, 35), st.floats(-10, 40), st.floats(0, 23.99))
+def test_prior_actions_are_valid_and_read_the_observation_back(zone_c, out_c, hour) -> None:
+    obs = agent_io.observation(zone_c, out_c, 300.0, 2.0, hour, np.zeros(3), COMFORT)
+    a = prior_action(obs, COMFORT, LIM)
+    assert a.shape == (1, 3) and np.all(np.abs(a) <= 1.0)
+    t, t_out, h = np.array([zone_c]), np.array([out_c]), np.array([hour])
+    want = agent_io.from_setpoints(
+        np.stack(prior_setpoints(t, t_out, h, COMFORT, LIM), -1),
+        LIM,
+        t,
+        t_out,
+        occupied_array(h, COMFORT),
+    )
+    assert np.allclose(a, np.clip(want, -1, 1), atol=1e-4)  # float32 observation
+
+
+@pytest.fixture(scope="module")
+def prior_zone():
+    site, clean, spans, data, bundles = zone(members=1)
+    return EnvSource(data, bundles)
+
+
+def _gap(agent: SAC, source: EnvSource, obs: np.ndarray) -> float:
+    prior = prior_fn(source, "rules")
+    assert prior is not None
+    act = agent.predict(obs, deterministic=True)[0]
+    return float(np.abs(act - prior(obs)).mean())
+
+
+def test_the_prior_term_pulls_the_actor_to_the_prior_and_plain_sac_is_untouched(
+    prior_zone, tmp_path
+) -> None:
+    small = SacConfig(
+        timesteps=1024, num_envs=4, learning_starts=256, batch_size=64, hidden=32, seed=3
+    )
+    core = prior_zone.core(64, seed=9)
+    obs = core.reset()
+    gaps = {}
+    for name, weight in (("rules", 20.0), ("none", 0.0)):
+        cfg = SacConfig(**{**small.to_dict(), "prior": name, "prior_weight": weight})
+        fresh, _ = make_agent(prior_zone, cfg)
+        agent, _ = train_agent(prior_zone, cfg)
+        gaps[name] = (_gap(fresh, prior_zone, obs), _gap(agent, prior_zone, obs))
+    # measured here: 0.71 -> 0.42 with the term, 0.71 -> 0.79 without (768 updates of a
+    # 32-wide actor; the rules' action is discontinuous, so a short run cannot close the gap)
+    before, after = gaps["rules"]
+    assert after < 0.7 * before  # pulled towards the rules
+    assert after < 0.7 * gaps["none"][1]  # without the term nothing pulls it there
+    agent.save(tmp_path / "plain.zip")
+    assert SAC.load(tmp_path / "plain.zip", device="cpu").predict(obs[:1])[0].shape == (1, 3)
+
+
+def test_warm_up_collects_the_priors_actions_plus_noise(prior_zone) -> None:
+    cfg = SacConfig(
+        timesteps=64, num_envs=4, learning_starts=64, batch_size=32, hidden=16, prior_noise=0.0
+    )
+    agent, _ = train_agent(prior_zone, cfg)
+    buf = agent.replay_buffer
+    n = buf.pos
+    obs = buf.observations[:n].reshape(-1, agent_io.N_OBS)
+    acts = buf.actions[:n].reshape(-1, 3)
+    prior = prior_fn(prior_zone, "rules")
+    assert prior is not None
+    assert np.allclose(acts, prior(obs), atol=1e-5)
+
+
+def test_an_unknown_prior_is_refused(prior_zone) -> None:
+    with pytest.raises(ValueError, match="unknown prior 'magic'"):
+        prior_fn(prior_zone, "magic")
