@@ -94,3 +94,26 @@ def test_bad_site_model_fit_settings_name_the_key(tmp_path: Path, table: str, me
     with pytest.raises(UsageError, match=re.escape(message)) as e:
         _site_model_changes(load_site(site), site)
     assert str(site) in str(e.value)
+
+
+def test_the_model_asset_takes_the_same_site_settings_as_the_fit_command() -> None:
+    import argparse
+
+    from pipeline.cli.fit import _model_config as cli_config
+    from pipeline.defs.model import ModelTrainingConfig
+    from pipeline.defs.model import _model_config as asset_config
+    from pipeline.site.config import load_site
+
+    site_path = Path("sites/link_office.toml")
+    site = load_site(site_path)
+    assert site.model.fit  # the real office's file sets some
+    args = argparse.Namespace(
+        site=site_path, variant="pimodnn", seed=0, threads=1, epochs=None, patience=None
+    )
+    via_cli = cli_config(args, site)
+    via_asset = asset_config(ModelTrainingConfig(), site.model.fit)
+    assert via_asset == via_cli
+    assert via_asset.fb_slope_max == site.model.fit["fb_slope_max"]
+    # the run's own settings win over the site file's
+    assert asset_config(ModelTrainingConfig(epochs=3), {"epochs": 50}).epochs == 3
+    assert asset_config(ModelTrainingConfig(), {"epochs": 50}).epochs == 50

@@ -80,41 +80,14 @@ def _load_inputs(args: argparse.Namespace) -> tuple[Any, Any]:
     return site, clean
 
 
-# ModelConfig fields that the fit's flags set, so a site file's [model.fit] may not.
-_FLAG_FIELDS = ("variant", "seed", "threads")
-
-
 def _site_model_changes(site: Any, site_path: Path) -> dict[str, Any]:
-    """The site file's [model.fit] settings, checked against ModelConfig's fields and types."""
-    import dataclasses
+    """The site file's [model.fit] settings (modnn.config.site_fit_changes), naming the file."""
+    from pipeline.modnn.config import site_fit_changes
 
-    from pipeline.modnn.config import ModelConfig
-
-    defaults = ModelConfig()
-    names = {f.name for f in dataclasses.fields(ModelConfig)} - set(_FLAG_FIELDS)
-    changes: dict[str, Any] = {}
-    for key, value in site.model.fit.items():
-        where = f"{site_path}: model.fit.{key}"
-        if key not in names:
-            raise UsageError(
-                f"{where}: not a model setting (expected one of {', '.join(sorted(names))})"
-            )
-        default = getattr(defaults, key)
-        if isinstance(default, bool) or isinstance(value, bool):
-            ok = isinstance(default, bool) and isinstance(value, bool)
-        elif isinstance(default, float):
-            ok = isinstance(value, int | float)
-            value = float(value)
-        else:  # int, or None for an optional number
-            ok = isinstance(value, int) or (default is None and isinstance(value, float))
-        if not ok:
-            raise UsageError(f"{where}: expected {type(default).__name__}, got {value!r}")
-        changes[key] = value
     try:
-        ModelConfig(**changes)
+        return site_fit_changes(site.model.fit)
     except ValueError as e:
-        raise UsageError(f"{site_path}: model.fit: {e}") from e
-    return changes
+        raise UsageError(f"{site_path}: {e}") from e
 
 
 def _model_config(args: argparse.Namespace, site: Any = None) -> Any:

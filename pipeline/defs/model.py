@@ -139,8 +139,9 @@ def regime_windows(
 class ModelTrainingConfig(dg.Config):
     variant: str = "pimodnn"
     seed: int = 0
-    epochs: int = 200
-    patience: int = 10
+    # None: the site file's [model.fit], else the model's defaults (200 epochs, patience 10)
+    epochs: int | None = None
+    patience: int | None = None
     threads: int = 1  # one thread beats two for a model this small (benchmarks/)
 
 
@@ -156,6 +157,7 @@ def pimodnn_model(
     context: dg.AssetExecutionContext,
     config: ModelTrainingConfig,
     mlflow: MlflowResource,
+    site: SiteResource,
     clean_15min: CleanTable,
     regime_windows: RegimeWindows,
 ) -> dg.Output[ModelRef]:
@@ -164,14 +166,14 @@ def pimodnn_model(
     if regime_windows.clean_sha256 != clean_15min.sha256:
         raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
     clean = clean_frame(clean_15min)
-    model_cfg = _model_config(config)
-    site = regime_windows.site
+    model_cfg = _model_config(config, site.load(context.partition_key).model.fit)
+    site_name = regime_windows.site
     key = config_key(model_cfg.to_dict(), regime_windows.spans.to_dict(), clean_15min.sha256)
-    cache = _model_dir(site) / "fits" / key
+    cache = _model_dir(site_name) / "fits" / key
     if (cache / "ref.json").exists():  # the same data and configuration: the same model
         ref = ModelRef.from_dict(json.loads((cache / "ref.json").read_text()))
         context.log.info(f"pimodnn_model: cached fit {key} (version {ref.version}), not refitted")
-        _copy_current(cache, site)
+        _copy_current(cache, site_name)
         md: dict[str, Any] = {"cached": True, "model_version": ref.version, "cache_key": key}
         return dg.Output(ref, metadata=md)
 
@@ -197,16 +199,19 @@ def pimodnn_model(
     )
 
 
-def _model_config(config: ModelTrainingConfig) -> Any:
-    from pipeline.modnn.config import ModelConfig
+def _model_config(config: ModelTrainingConfig, fit_table: dict[str, Any]) -> Any:
+    """The run's settings over the site file's `[model.fit]` (as `thermopilot fit` does)."""
+    from pipeline.modnn.config import ModelConfig, site_fit_changes
 
-    return ModelConfig(
-        variant=config.variant,  # type: ignore[arg-type]
-        seed=config.seed,
-        epochs=config.epochs,
-        patience=config.patience,
-        threads=config.threads,
-    )
+    try:
+        changes = site_fit_changes(fit_table)
+    except ValueError as e:
+        raise dg.Failure(f"site file: {e}") from e
+    changes |= {"variant": config.variant, "seed": config.seed, "threads": config.threads}
+    changes |= {
+        k: v for k, v in (("epochs", config.epochs), ("patience", config.patience)) if v is not None
+    }
+    return ModelConfig(**changes)
 
 
 def _log_fit(

@@ -124,3 +124,37 @@ class ModelConfig:
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in known})
+
+
+# ModelConfig fields a run sets from its own flags or config, so a site file's [model.fit] may not.
+RUN_FIELDS = ("variant", "seed", "threads")
+
+
+def site_fit_changes(table: dict[str, Any]) -> dict[str, Any]:
+    """A site file's `[model.fit]` table as ModelConfig changes, names and types checked (one
+    definition for `thermopilot fit` and the `pimodnn_model` asset). ValueError names the key."""
+    defaults = ModelConfig()
+    names = {f.name for f in dataclasses.fields(ModelConfig)} - set(RUN_FIELDS)
+    changes: dict[str, Any] = {}
+    for key, value in table.items():
+        where = f"model.fit.{key}"
+        if key not in names:
+            raise ValueError(
+                f"{where}: not a model setting (expected one of {', '.join(sorted(names))})"
+            )
+        default = getattr(defaults, key)
+        if isinstance(default, bool) or isinstance(value, bool):
+            ok = isinstance(default, bool) and isinstance(value, bool)
+        elif isinstance(default, float):
+            ok = isinstance(value, int | float)
+            value = float(value)
+        else:  # int, or None for an optional number
+            ok = isinstance(value, int) or (default is None and isinstance(value, float))
+        if not ok:
+            raise ValueError(f"{where}: expected {type(default).__name__}, got {value!r}")
+        changes[key] = value
+    try:
+        ModelConfig(**changes)
+    except ValueError as e:
+        raise ValueError(f"model.fit: {e}") from e
+    return changes
