@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -105,13 +105,16 @@ def test_actions_always_land_inside_the_site_bounds(action, hour, zone_c, out_c)
     st.floats(18, 30),
     st.floats(5, 35),
 )
+@example(  # the band's edge: coil off, and the inverse gives 0 (found by hypothesis)
+    np.array([[0.0, 0.0, 0.1]] + [[0.0, 0.0, 0.0]] * 7), False, 18.0, 14.0
+)
 def test_supply_action_is_relative_to_the_mixed_air(action, occupied, zone_c, out_c) -> None:
     lim = load_site(SITE_FILE).actuators
     occ = np.full(8, occupied)
     q_sup, q_out, t_sup = agent_io.to_setpoints(action, lim, zone_c, out_c, occ)
     run = clip_arrays(q_sup, q_out, t_sup, lim, occ, True)
     mix = np.clip(mixed_temp_c(run[0], run[1], zone_c, out_c), 12.8, 32.2)
-    off = np.abs(action[:, 2]) < agent_io.COIL_OFF_BAND
+    off = np.abs(action[:, 2]) <= agent_io.COIL_OFF_BAND  # the closed band: its edges too
     assert np.allclose(t_sup[off], mix[off])  # coil off at one fixed action
     assert (
         t_sup[action[:, 2] <= -agent_io.COIL_OFF_BAND] <= mix[action[:, 2] <= -0.1] + 1e-9

@@ -14,7 +14,7 @@ from pipeline.control.sac import SacConfig, make_agent, prior_fn, train_agent
 from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import coil_deadband, mixed_temp_c, supply_load_w
 from pipeline.hvac.comfort import occupied_array
-from pipeline.hvac.prior_policy import prior_action, prior_setpoints
+from pipeline.hvac.prior_policy import PriorSettings, prior_action, prior_setpoints
 from pipeline.site.config import load_site
 from tests.control_fixtures import SITE_FILE, zone
 
@@ -39,6 +39,16 @@ def test_night_flush_runs_outdoor_air_with_the_coil_off() -> None:
     sp = rules(zone_c=25.0, outdoor_c=18.0, hour=2.0)
     assert sp[0] == LIM.supply_airflow_max_m3s and sp[1] == sp[0]
     assert coil_w(25.0, 18.0, sp) == 0.0
+    # at part airflow when asked (fan power goes with its cube, the cooling linearly)
+    q, q_out, _ = prior_setpoints(
+        np.array([25.0]),
+        np.array([18.0]),
+        np.array([2.0]),
+        COMFORT,
+        LIM,
+        PriorSettings(flush_airflow_fraction=0.5),
+    )
+    assert q[0] == pytest.approx(0.5 * LIM.supply_airflow_max_m3s) and q_out[0] == q[0]
 
 
 def test_no_flush_when_the_outdoor_air_is_not_cool_enough_or_the_zone_is_cool() -> None:

@@ -3,6 +3,7 @@ the ensemble of PI-ModNNs (each through the consistency gate), and the SAC agent
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import time
@@ -20,6 +21,7 @@ from pipeline.control.episodes import EpisodeData, episode_data, logged_rows
 from pipeline.control.refs import AgentRef, EnsembleRef, config_key
 from pipeline.control.reward import PRESETS, RewardTerms, term_scales
 from pipeline.control.sac import SacConfig, train_agent
+from pipeline.hvac.prior_policy import PriorSettings
 from pipeline.modnn.io import load_bundle, save_bundle
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import Spans
@@ -135,7 +137,11 @@ def build_agent(
     report: Report = print,
 ) -> AgentRef:
     """Train SAC in the ensemble (or reuse the cached agent of the same inputs)."""
-    key = config_key(cfg.to_dict(), ensemble.key, ensemble.seeds, spans.to_dict(), data_sha256)
+    # the rules the actor is pulled towards are part of what the agent is made of
+    prior = dataclasses.asdict(PriorSettings()) if cfg.prior != "none" else None
+    key = config_key(
+        cfg.to_dict(), ensemble.key, ensemble.seeds, spans.to_dict(), data_sha256, prior
+    )
     where = cache_dir / key
     meta = where / "agent.json"
     if meta.exists():

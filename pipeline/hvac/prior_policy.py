@@ -42,6 +42,11 @@ class PriorSettings:
     """pre-cool target of the flush: the occupied lower bound plus this"""
     prestart_hours: float = 2.0
     """cool towards the coming occupied bound this long before occupancy"""
+    flush_airflow_fraction: float = 1.0
+    """night-flush airflow as a share of the maximum. Fan power goes with its cube: on the demo's
+    14 days the rules alone at 0.5 save 24.1 % of coil energy (26.5 % at 1.0) with half the fan
+    energy, 83.8 kWh electric against 99.2 (baseline 93.4); but the agent pulled towards them
+    reached only 0.196 degC*h/day of discomfort (the comfort rule: 0.10), so 1.0 stays"""
 
 
 def _hour(obs: np.ndarray) -> np.ndarray:
@@ -100,8 +105,9 @@ def prior_setpoints(
         & (t_out < t - s.flush_margin_k)
         & (t > comfort.occupied_low_c + s.flush_above_low_k)
     )
-    q_sup = np.where(flush, q_max, q_sup)
-    q_out = np.where(flush, q_max, q_out)
+    q_flush = s.flush_airflow_fraction * q_max
+    q_sup = np.where(flush, q_flush, q_sup)
+    q_out = np.where(flush, q_flush, q_out)
     t_sup = np.where(flush, np.maximum(t_out, t_lo), t_sup)
     return q_sup, q_out, np.clip(t_sup, t_lo, t_hi)
 
