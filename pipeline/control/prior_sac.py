@@ -56,10 +56,10 @@ class PriorSAC(SAC):
         a = np.clip(a, -1.0, 1.0).astype(np.float32)
         return a, a
 
-    def _prior_term(self, obs: th.Tensor) -> th.Tensor:
+    def _prior_term(self, obs: th.Tensor, mean: th.Tensor) -> th.Tensor:
+        """mean ||tanh(mu(s)) - a_prior(s)||^2 over the batch (mean: the actor's mu(obs))."""
         assert self.prior is not None
         target = th.as_tensor(self.prior(obs.cpu().numpy()), dtype=obs.dtype)
-        mean, _, _ = self.actor.get_action_dist_params(obs)
         return ((th.tanh(mean) - target) ** 2).sum(dim=1).mean()
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
@@ -76,7 +76,9 @@ class PriorSAC(SAC):
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             if self.use_sde:
                 self.actor.reset_noise()
-            actions_pi, log_prob = self.actor.action_log_prob(replay_data.observations)
+            # Actor.action_log_prob, with the mean kept for the prior term (one actor pass)
+            mean, log_std, kw = self.actor.get_action_dist_params(replay_data.observations)
+            actions_pi, log_prob = self.actor.action_dist.log_prob_from_params(mean, log_std, **kw)
             log_prob = log_prob.reshape(-1, 1)
 
             ent_coef_loss = None
@@ -116,7 +118,7 @@ class PriorSAC(SAC):
             min_qf_pi, _ = th.min(q_pi, dim=1, keepdim=True)
             actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
             if use_prior:
-                prior_loss = self._prior_term(replay_data.observations)
+                prior_loss = self._prior_term(replay_data.observations, mean)
                 prior_losses.append(prior_loss.item())
                 scale = min_qf_pi.abs().mean().detach().clamp_min(1e-6)
                 actor_loss = actor_loss / scale + self.prior_weight * prior_loss

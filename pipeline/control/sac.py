@@ -135,7 +135,8 @@ def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[PriorSAC, ZoneVecEnv]
         ent_coef=cfg.ent_coef,
         replay_buffer_class=HybridReplayBuffer,
         replay_buffer_kwargs={"measured": measured, "measured_share": cfg.measured_share},
-        policy_kwargs={"net_arch": [cfg.hidden, cfg.hidden]},
+        # foreach Adam: one fused update over the small tensors (the default on CPU is a loop)
+        policy_kwargs={"net_arch": [cfg.hidden, cfg.hidden], "optimizer_kwargs": {"foreach": True}},
         seed=cfg.seed,
         device="cpu",
         verbose=0,
