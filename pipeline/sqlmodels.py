@@ -9,11 +9,9 @@ the CLI runs them directly with `run_models`.
 
 from __future__ import annotations
 
-import contextlib
 import graphlib
 import hashlib
 import re
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -91,20 +89,6 @@ def execution_order(models: dict[str, SqlModel]) -> list[str]:
         return list(graphlib.TopologicalSorter(graph).static_order())
     except graphlib.CycleError as e:
         raise SqlModelError(f"dbt_like_sql: cycle between models {e.args[1]}") from e
-
-
-@contextlib.contextmanager
-def deterministic(con: Any) -> Iterator[None]:
-    """One DuckDB thread inside the block. The models no longer need it: their only
-    order-dependent step, the time-weighted sums of trends_resampled, adds DECIMALs (integer
-    arithmetic), so any thread count gives the same table bit for bit. Kept for SQL that adds
-    floats in parallel aggregates and must repeat exactly."""
-    prev = int(con.execute("select current_setting('threads')").fetchone()[0])
-    con.execute("SET threads TO 1")
-    try:
-        yield
-    finally:
-        con.execute(f"SET threads TO {prev}")
 
 
 def run_model(con: Any, model: SqlModel) -> int:
