@@ -12,10 +12,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline import sqlmodels
 from pipeline.paths import PROJECT_ROOT
 from pipeline.site.config import load_site
 from pipeline.trends import ingest
+from pipeline.trends.warehouse import one_thread
 
 
 @pytest.mark.slow
@@ -36,9 +36,9 @@ def test_identical_builds_give_identical_clean_tables(tmp_path: Path) -> None:
     assert len(hashes) == 1
 
 
-def test_deterministic_restores_the_thread_count(tmp_path: Path) -> None:
+def test_one_thread_restores_the_thread_count(tmp_path: Path) -> None:
     with ingest.connect(tmp_path / "wh.duckdb") as con:
         con.execute("SET threads TO 2")
-        with sqlmodels.deterministic(con):
+        with one_thread(con):
             assert con.execute("select current_setting('threads')").fetchone()[0] == 1
         assert con.execute("select current_setting('threads')").fetchone()[0] == 2
