@@ -114,22 +114,34 @@ def test_site_file_keys_that_do_not_change_the_reading_do_not_rederive(tmp_path:
     assert rc == 0 and summary["site_file_changed"] is None and summary["files"][0]["skipped"]
 
 
-def test_a_warehouse_of_the_earlier_layout_is_migrated_by_rederiving(tmp_path: Path) -> None:
-    """Samples stored by the old reader (sha256 and point per row) are dropped and derived again
-    from the archive: raw_files tells what was ingested, the archive has every byte."""
+# raw_trends as a table of samples, as earlier versions stored it
+EARLIER_LAYOUTS = {
+    "sha256 and point per sample": "create table raw_trends (site varchar, sha256 varchar, "
+    "ingest_seq bigint, line bigint, point varchar, role varchar, ts_utc timestamptz, "
+    "value double)",
+    "one row per sample, with next_ts": "create table raw_trends (site varchar, ingest_seq "
+    "bigint, line bigint, role varchar, ts_utc timestamptz, value double, next_ts timestamptz)",
+}
+
+
+@pytest.mark.parametrize("layout", sorted(EARLIER_LAYOUTS))
+def test_a_warehouse_of_an_earlier_layout_is_migrated_by_rederiving(
+    tmp_path: Path, layout: str
+) -> None:
+    """Samples stored in an earlier layout are dropped and derived again from the archive on the
+    next ingest: raw_files tells what was ingested, the archive has every byte."""
     site = load_site(write_site(tmp_path, BASE))
     f = write_wide(tmp_path, wide_frame())
     with ingest.connect() as con:
         ingest.ingest_files(con, site, [f])
-        con.execute("drop table raw_trends")
-        con.execute(
-            "create table raw_trends (site varchar, sha256 varchar, ingest_seq bigint, "
-            "line bigint, point varchar, role varchar, ts_utc timestamptz, value double)"
-        )
-        con.execute("update raw_files set site_spec = null, site_fingerprint = null")
+        con.execute("drop view raw_trends; drop table raw_records; drop table raw_long")
+        con.execute(EARLIER_LAYOUTS[layout])
+        con.execute("insert into raw_trends (site, role) values ('test-wide', 'zone_temp')")
     with ingest.connect() as con:
+        assert con.execute("select count(*) from raw_trends").fetchone()[0] == 0
         summary = ingest.ingest_files(con, site, [f])
         assert summary.site_file_changed == "derived by an earlier version of ThermoPilot"
+        assert summary.rows_kept == 96
         assert con.execute("select count(*) from raw_trends").fetchone()[0] == 96 * 5
 
 

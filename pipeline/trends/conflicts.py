@@ -23,7 +23,7 @@ from typing import Any
 from pipeline.site.config import SiteConfig
 from pipeline.site.units import SI_AFFINE
 from pipeline.trends.timestamps import sql_str
-from pipeline.trends.warehouse import set_next_ts
+from pipeline.trends.warehouse import delete_samples, set_next_ts
 
 
 @dataclass
@@ -152,9 +152,9 @@ def _move_losers(con: Any, site: SiteConfig) -> None:
         """,
         [site.site.name],
     )
-    con.execute(
-        "delete from raw_trends using _losers l "
-        "where raw_trends.site = ? and raw_trends.ingest_seq = l.seq and raw_trends.line = l.line",
+    delete_samples(
+        con,
+        "site = ? and (ingest_seq, line) in (select (seq, line) from _losers)",
         [site.site.name],
     )
     # a file that lost records: each remaining sample's next one in that file again

@@ -29,7 +29,13 @@ from pipeline.site.units import ROLES, clean_column, default_kind
 from pipeline.trends import conflicts, source, stage
 from pipeline.trends.errors import TrendFileError
 from pipeline.trends.timestamps import sql_str
-from pipeline.trends.warehouse import WarehouseBusy, connect, ensure_schema, one_thread
+from pipeline.trends.warehouse import (
+    WarehouseBusy,
+    connect,
+    delete_samples,
+    ensure_schema,
+    one_thread,
+)
 
 if TYPE_CHECKING:  # numpy, pandas and pyarrow are imported where used (CLI start-up time)
     import numpy as np
@@ -169,7 +175,7 @@ def ingest_files(
     try:
         write_site_points(con, site)
         if change:
-            con.execute("delete from raw_trends where site = ?", [name])
+            delete_samples(con, "site = ?", [name])
             con.execute("delete from quarantine where site = ?", [name])
         plan, skipped = _plan(con, site, given, known, rederive=change is not None)
         staged = {p.seq: _derive(con, site, p, fingerprint, spec, now) for p in plan}
@@ -265,10 +271,12 @@ def _derive(
     name = site.site.name
     staged = stage.stage(con, p.src, site, now)
     with one_thread(con):  # row groups the checkpoint keeps (see one_thread)
-        con.execute(
-            f"insert into raw_trends ({stage.RAW_TRENDS_COLUMNS}) "
-            f"{stage.samples_sql(staged, name, p.seq)}"
-        )
+        records = stage.records_sql(staged, name, p.seq)
+        if records:
+            con.execute(f"insert into raw_records by name {records}")
+        long = stage.long_samples_sql(staged, name, p.seq)
+        if long:
+            con.execute(f"insert into raw_long ({stage.RAW_LONG_COLUMNS}) {long}")
     con.execute(f"insert into quarantine {stage.quarantine_sql(staged, name, p.source_path)}")
     stage.drop(con)
     if p.new:

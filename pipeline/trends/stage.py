@@ -5,7 +5,8 @@ Two temp tables, one row per record (a line of the file, a row of a parquet):
            parsed values (the timestamp as naive local time or as an instant with an offset)
   _staged  what it means: line, UTC instant, SI values and the reason it is quarantined
            (NULL: kept)
-`samples_sql` and `quarantine_sql` select from them what goes to raw_trends and quarantine.
+`records_sql`, `long_samples_sql` and `quarantine_sql` select from them what goes to raw_trends
+(raw_records, raw_long) and quarantine.
 
 Reasons, first that applies: truncated_line; unparseable_timestamp / nonexistent_local_time;
 unmapped_point (long files); unparseable_value / non_finite_value / out_of_range (in a wide
@@ -582,19 +583,37 @@ def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
 # ---- what goes where -------------------------------------------------------------------------
 
 
-RAW_TRENDS_COLUMNS = "site, ingest_seq, line, role, ts_utc, value, next_ts"
+RAW_LONG_COLUMNS = "site, ingest_seq, line, role, ts_utc, value, next_ts"
 
 
-def samples_sql(staged: Staged, site: str, seq: int) -> str:
-    """raw_trends rows of the kept records (RAW_TRENDS_COLUMNS): site, ingest_seq, line, role,
-    ts_utc, value, and next_ts, the next reading of the role in this file (NULL: its last)."""
+def records_sql(staged: Staged, site: str, seq: int) -> str | None:
+    """raw_records rows of a wide file's kept records (by name): site, ingest_seq, line,
+    ts_utc, next_ts (the next kept record's instant; NULL: the file's last) and a column per
+    role of the cells every kept record has a value for. None: no such cell."""
+    full = [c for c in staged.cells if c.i not in staged.sparse]
+    if staged.shape == "long" or not full:
+        return None
+    values = ", ".join(f"s{c.i} as {c.role}" for c in full)
+    return (
+        f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, line, ts_utc, "
+        f"n as next_ts, {values} from _staged where reason is null"
+    )
+
+
+def long_samples_sql(staged: Staged, site: str, seq: int) -> str | None:
+    """raw_long rows (RAW_LONG_COLUMNS): every kept sample of a long file; of a wide file,
+    those of its sparse cells, each with the next reading of its own role (NULL: its last)."""
     head = f"select {sql_str(site)}, {seq}::bigint, line"
     if staged.shape == "long":
         return f"{head}, role, ts_utc, s0, n from _staged where reason is null and s0 is not null"
-    return " union all ".join(
-        f"{head}, {sql_str(c.role)}, ts_utc, s{c.i}, {f'n{c.i}' if c.i in staged.sparse else 'n'} "
-        f"from _staged where reason is null and s{c.i} is not null"
-        for c in staged.cells
+    sparse = [c for c in staged.cells if c.i in staged.sparse]
+    return (
+        " union all ".join(
+            f"{head}, {sql_str(c.role)}, ts_utc, s{c.i}, n{c.i} "
+            f"from _staged where reason is null and s{c.i} is not null"
+            for c in sparse
+        )
+        or None
     )
 
 

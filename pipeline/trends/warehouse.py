@@ -3,10 +3,16 @@
 Tables (all carry `site`):
   raw_files    one row per distinct file content ever ingested: sha256, source, archive copy,
                and the site-file keys its samples were derived with (so a change is noticed)
-  raw_trends   kept samples in SI units, with the file (ingest_seq) and line they came from,
-               and next_ts: the instant of the role's next sample in the same file (NULL for
-               its last), so the resampling needs no sort of every sample; the point of a
-               role is in site_points (every sample is derived with the current site file)
+  raw_trends   kept samples in SI units (a view, one row per sample): site, ingest_seq (the
+               file), line, role, ts_utc, value, and next_ts: the instant of the role's next
+               sample in the same file (NULL for its last), so the resampling needs no sort
+               of every sample; the point of a role is in site_points (every sample is
+               derived with the current site file). Stored in two tables:
+    raw_records  a wide file's records, one row per line with a value column per role: the
+                 shape the file has, and 5x fewer rows to write than one per sample; next_ts
+                 is the next record's (every role stored here has a value in every record)
+    raw_long     samples one per row: every long file's, and a wide file's sparse cells
+                 (a role some of its records leave empty, with a next_ts of its own)
   quarantine   records that failed validation, with the raw text and the reason
   site_points  the site file's point map (rewritten from the site file at each ingest)
 
@@ -29,6 +35,7 @@ from typing import Any
 import duckdb
 
 from pipeline import paths
+from pipeline.site.units import ROLES
 
 SCHEMA = """
 create table if not exists raw_files (
@@ -39,9 +46,11 @@ alter table raw_files add column if not exists site_fingerprint varchar;
 alter table raw_files add column if not exists site_spec varchar;
 alter table raw_files add column if not exists file_mtime timestamptz;
 alter table raw_files add column if not exists shape varchar;
-create table if not exists raw_trends (
+create table if not exists raw_long (
     site varchar, ingest_seq bigint, line bigint, role varchar, ts_utc timestamptz,
     value double, next_ts timestamptz);
+create table if not exists raw_records (
+    site varchar, ingest_seq bigint, line bigint, ts_utc timestamptz, next_ts timestamptz);
 create table if not exists quarantine (
     site varchar, sha256 varchar, source_path varchar, line bigint, point varchar,
     raw_timestamp varchar, raw_value varchar, reason varchar);
@@ -66,41 +75,70 @@ class WarehouseBusy(ValueError):
 def ensure_schema(con: Any) -> None:
     _migrate_raw_trends(con)
     con.execute(SCHEMA)
+    for role in ROLES:  # a role added to ROLES is a column added here
+        con.execute(f"alter table raw_records add column if not exists {role} double")
+    con.execute(raw_trends_view_sql())
     # working memory bounded (and spilled to disk past it), so memory does not grow with a file
     limit = os.environ.get("THERMOPILOT_DUCKDB_MEMORY", DEFAULT_MEMORY_LIMIT)
     con.execute(f"set memory_limit = '{limit}'")
 
 
+def raw_trends_view_sql() -> str:
+    """raw_trends: raw_long, and raw_records one row per stored value."""
+    wide = " union all ".join(
+        f"select site, ingest_seq, line, '{role}' as role, ts_utc, {role} as value, next_ts "
+        f"from raw_records where {role} is not null"
+        for role in ROLES
+    )
+    return (
+        "create or replace view raw_trends as "
+        "select site, ingest_seq, line, role, ts_utc, value, next_ts from raw_long "
+        f"union all {wide}"
+    )
+
+
 def _migrate_raw_trends(con: Any) -> None:
-    """Warehouses from before raw_files.site_fingerprint kept a sha256 and a point per sample:
-    drop those samples (the archive keeps every file) so the next ingest re-derives them."""
-    cols = {
-        r[0]
-        for r in con.execute(
-            "select column_name from information_schema.columns where table_name = 'raw_trends'"
-        ).fetchall()
+    """Warehouses from before raw_records kept raw_trends as a table of samples: drop those
+    samples and mark every file for re-derivation (the archive keeps every byte), so the next
+    ingest of the site derives them again into the current layout."""
+    kind = con.execute(
+        "select table_type from information_schema.tables where table_name = 'raw_trends'"
+    ).fetchone()
+    if kind is None or kind[0] == "VIEW":
+        return
+    con.execute("drop table raw_trends")
+    tables = {
+        r[0] for r in con.execute("select table_name from information_schema.tables").fetchall()
     }
-    if cols & {"sha256", "point"}:
-        con.execute("drop table raw_trends")
+    if "quarantine" in tables:
         con.execute("delete from quarantine")
-    elif cols and "next_ts" not in cols:  # before next_ts: derive it from the samples
-        con.execute("alter table raw_trends add column next_ts timestamptz")
-        set_next_ts(con)
+    if "raw_files" in tables:
+        con.execute("alter table raw_files add column if not exists site_spec varchar")
+        con.execute("update raw_files set site_spec = null")
+
+
+def delete_samples(con: Any, where: str, params: list[Any] | None = None) -> None:
+    """Delete from both tables behind raw_trends the rows `where` (SQL over site, ingest_seq,
+    line)."""
+    for table in ("raw_long", "raw_records"):
+        con.execute(f"delete from {table} where {where}", params or [])
 
 
 def set_next_ts(con: Any, where: str = "true", params: list[Any] | None = None) -> None:
-    """raw_trends.next_ts of the samples `where` (SQL over raw_trends): the instant of the next
-    sample of the same site, file and role."""
-    con.execute(
-        f"""
-        update raw_trends set next_ts = x.n
-        from (select rowid as rid,
-                     lead(ts_utc) over (partition by site, ingest_seq, role order by ts_utc) as n
-              from raw_trends where {where}) as x
-        where raw_trends.rowid = x.rid and raw_trends.next_ts is distinct from x.n
-        """,
-        params or [],
-    )
+    """next_ts of the samples `where` (SQL over site, ingest_seq): the instant of the next
+    sample of the same site, file and role (raw_long), or the next record of the file
+    (raw_records: each of its roles has a value in every record)."""
+    for table, by in (("raw_long", "site, ingest_seq, role"), ("raw_records", "site, ingest_seq")):
+        con.execute(
+            f"""
+            update {table} set next_ts = x.n
+            from (select rowid as rid,
+                         lead(ts_utc) over (partition by {by} order by ts_utc, line) as n
+                  from {table} where {where}) as x
+            where {table}.rowid = x.rid and {table}.next_ts is distinct from x.n
+            """,
+            params or [],
+        )
 
 
 @contextlib.contextmanager
