@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # numpy is imported where used: `thermopilot ingest` never needs it
+    import numpy as np
 
 # unit name -> physical quantity
 UNIT_QUANTITY: dict[str, str] = {
@@ -57,6 +60,8 @@ def to_si(values: np.ndarray, unit: str) -> np.ndarray:
         add, mul = SI_AFFINE[unit]
     except KeyError as e:
         raise ValueError(f"unknown unit {unit!r}") from e
+    import numpy as np
+
     return (np.asarray(values, dtype=float) + add) * mul
 
 

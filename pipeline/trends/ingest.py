@@ -16,6 +16,7 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
+import math
 import shutil
 from collections import Counter
 from collections.abc import Iterable
@@ -38,7 +39,6 @@ from pipeline.trends.warehouse import (
 )
 
 if TYPE_CHECKING:  # numpy, pandas and pyarrow are imported where used (CLI start-up time)
-    import numpy as np
     import pandas as pd
 
 __all__ = ["WarehouseBusy", "connect", "ensure_schema", "ingest_files", "build_clean"]
@@ -355,15 +355,6 @@ def _results(
 # ---- the clean table -------------------------------------------------------------------------
 
 
-def time_of_day_features(ts_utc: pd.Series, tz: str) -> tuple[np.ndarray, np.ndarray]:
-    import numpy as np
-
-    local = ts_utc.dt.tz_convert(tz)
-    hours = local.dt.hour + local.dt.minute / 60.0
-    angle = 2 * np.pi * hours.to_numpy() / 24.0
-    return np.sin(angle), np.cos(angle)
-
-
 def roles_without_data(df: pd.DataFrame, site: SiteConfig) -> list[str]:
     """Mapped roles of which no file had a single reading."""
     return [r for r in site.points if clean_column(r) not in df or df[clean_column(r)].isna().all()]
@@ -389,7 +380,7 @@ def _require_clean(con: Any, site: SiteConfig) -> None:
 
 def clean_sql(con: Any, site: SiteConfig) -> str:
     """SQL: clean_15min of a site (CLEAN_COLUMNS, in time order): trends_15min with the local
-    time of day (its sine and cosine computed by numpy, as time_of_day_features), the regime
+    time of day (its sine and cosine, _time_of_day), the regime
     in force, and gap_flag 2 wherever a mapped point has no value (a step with a point missing
     is a gap, never "measured"; a point missing from every file leaves its column NULL: every
     step is then a long gap)."""
@@ -419,13 +410,11 @@ def clean_sql(con: Any, site: SiteConfig) -> str:
 
 
 def _time_of_day(minutes: list[int]) -> tuple[list[float], list[float]]:
-    """time_of_day_features' sine and cosine of local minutes of the day (same arithmetic)."""
-    import numpy as np
-
-    m = np.asarray(minutes, dtype=np.int64)
-    hours = m // 60 + (m % 60) / 60.0
-    angle = 2 * np.pi * hours / 24.0
-    return [float(x) for x in np.sin(angle)], [float(x) for x in np.cos(angle)]
+    """Sine and cosine of the local time of day, 2 pi h / 24 with h = minute / 60 in hours
+    (math, not numpy: the command never imports numpy; on every minute of the day the two
+    give the same doubles)."""
+    angles = [2 * math.pi * (m // 60 + (m % 60) / 60.0) / 24.0 for m in minutes]
+    return [math.sin(a) for a in angles], [math.cos(a) for a in angles]
 
 
 def _lookup_sql(key: str, keys: list[int], values: list[float]) -> str:

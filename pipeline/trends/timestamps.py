@@ -15,8 +15,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from zoneinfo import ZoneInfo
 
-import numpy as np
-
 OFFSET_PATTERN = r"(Z|[+-]\d{2}:?\d{2})$"
 
 
@@ -106,7 +104,7 @@ def transitions(tz: str, years: Iterable[int]) -> tuple[int, list[Transition]]:
         if last is not None and off[0] != last:  # changed in a year with no data of ours
             found.append(Transition(t0, last, off[0]))
         base = off[0] if base is None else base
-        for d in np.flatnonzero(np.diff(off)):
+        for d in (i for i in range(len(off) - 1) if off[i + 1] != off[i]):
             prev = off[d]
             for q in range(1, _DAY // _QUARTER + 1):  # that day again, every 15 minutes
                 at = t0 + int(d) * _DAY + q * _QUARTER
@@ -129,10 +127,6 @@ def _offset(zone: ZoneInfo, utc: dt.datetime) -> int:
     """Seconds east of UTC in `zone` at the naive UTC instant `utc`."""
     delta = utc.replace(tzinfo=dt.UTC).astimezone(zone).utcoffset()
     return int(delta.total_seconds()) if delta is not None else 0
-
-
-def _changes(off: np.ndarray) -> np.ndarray:
-    return np.flatnonzero(np.diff(off)) + 1
 
 
 def _ts(t: dt.datetime) -> str:
