@@ -57,7 +57,7 @@ def test_asset_graph_matches_snapshot() -> None:
 def test_sql_lineage_comes_from_refs() -> None:
     graph = _graph()
     assert graph["stg_trends"]["deps"] == ["raw_trends", "site_points"]
-    assert graph["trends_resampled"]["deps"] == ["stg_trends"]
+    assert graph["trends_resampled"]["deps"] == ["raw_records", "site_points", "stg_trends"]
     assert graph["clean_15min"]["deps"] == ["trends_15min"]
 
 

@@ -39,6 +39,15 @@ class RawTrendsConfig(dg.Config):
             kinds={"duckdb"},
         ),
         dg.AssetSpec(
+            "raw_records",
+            group_name="ingest",
+            deps=["virtual_site_trends"],
+            description="A wide file's kept records as it has them, one row per line with a value "
+            "column per role (SI units): the table behind raw_trends' wide samples, which the "
+            "resampling bins a record at a time.",
+            kinds={"duckdb"},
+        ),
+        dg.AssetSpec(
             "site_points",
             group_name="ingest",
             description="The site file's point map: role, BMS point, unit, sample kind, hold and fill limits.",
@@ -66,6 +75,10 @@ def raw_trends(
         summary = ingest.ingest_files(con, cfg, files, reprocess=config.reprocess)
         totals = con.execute(
             "select count(*), min(ts_utc), max(ts_utc) from raw_trends where site = ?",
+            [cfg.site.name],
+        ).fetchone()
+        records = con.execute(
+            "select count(*), count(distinct ingest_seq) from raw_records where site = ?",
             [cfg.site.name],
         ).fetchone()
         n_points = con.execute(
@@ -112,6 +125,13 @@ def raw_trends(
             "landing": dg.MetadataValue.path(str(landing)),
             "site_file_changed": summary.site_file_changed or "",
             "conflicts": dg.MetadataValue.json(summary.conflicts),
+        },
+    )
+    yield dg.MaterializeResult(
+        asset_key="raw_records",
+        metadata={
+            "records": int(records[0]) if records else 0,
+            "wide_files": int(records[1]) if records else 0,
         },
     )
     yield dg.MaterializeResult(

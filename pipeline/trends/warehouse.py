@@ -84,16 +84,17 @@ def ensure_schema(con: Any) -> None:
 
 
 def raw_trends_view_sql() -> str:
-    """raw_trends: raw_long, and raw_records one row per stored value."""
+    """raw_trends: raw_long, and raw_records one row per stored value; `stored_in` names the
+    table a sample is in (a filter on it prunes the other table's part of the view)."""
     wide = " union all ".join(
-        f"select site, ingest_seq, line, '{role}' as role, ts_utc, {role} as value, next_ts "
-        f"from raw_records where {role} is not null"
+        f"select site, ingest_seq, line, '{role}' as role, ts_utc, {role} as value, next_ts, "
+        f"'raw_records' as stored_in from raw_records where {role} is not null"
         for role in ROLES
     )
     return (
         "create or replace view raw_trends as "
-        "select site, ingest_seq, line, role, ts_utc, value, next_ts from raw_long "
-        f"union all {wide}"
+        "select site, ingest_seq, line, role, ts_utc, value, next_ts, 'raw_long' as stored_in "
+        f"from raw_long union all {wide}"
     )
 
 
