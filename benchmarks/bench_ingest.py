@@ -1,13 +1,15 @@
 """Ingest speed and memory on two years of 1-minute data for one zone (1.05 M lines, 6 columns).
 
-Run: python benchmarks/bench_ingest.py [--days 730] [--keep]
+Run: python benchmarks/bench_ingest.py [--days 730] [--keep] [--breakdown]
 Generates the export (naive local wall-clock time, so autumn's repeated hour is in it) under
 benchmarks/out/ (git-ignored), then in the same run times
   - DuckDB's bare read_csv of the file (best of 3), the reference;
   - `thermopilot ingest` of the file in a fresh state folder (a separate process: the wall time
     a user sees, imports included), with its peak resident memory;
 and prints lines/s, the ratio to read_csv (target <= 10x, goal 5x), the peak memory (target
-<= 600 MB, goal 300 MB) and the accounting (rows in = kept + quarantined).
+<= 600 MB, goal 300 MB) and the accounting (rows in = kept + quarantined). `--breakdown` then
+ingests the file once more in this process and lists where the time goes: each SQL statement
+of 50 ms or more, and the Python around them.
 """
 
 from __future__ import annotations
@@ -107,10 +109,66 @@ def timed_ingest(path: Path, work: Path) -> tuple[float, float, float, dict]:
     return seconds, cpu, usage.ru_maxrss / 1024, json.loads(summary.read_text())
 
 
+class _Timed:
+    """A DuckDB connection that times each statement (for --breakdown)."""
+
+    def __init__(self, con: duckdb.DuckDBPyConnection, log: list[tuple[float, str]]) -> None:
+        self._con, self._log = con, log
+
+    def execute(self, sql: str, *params: object) -> _Timed:
+        t0 = time.perf_counter()
+        self._con.execute(sql, *params)
+        self._log.append((time.perf_counter() - t0, " ".join(str(sql).split())))
+        return self
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._con, name)
+
+    def __enter__(self) -> _Timed:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._con.close()
+
+
+def breakdown(path: Path, work: Path) -> None:
+    """`thermopilot ingest`'s two calls, in this process, with each statement timed."""
+    os.environ["THERMOPILOT_STATE"] = str(work / "state")
+    from pipeline.site.config import load_site
+    from pipeline.trends import ingest
+    from pipeline.trends.warehouse import connect
+
+    site_file = work / "site.toml"
+    site_file.write_text(SITE)
+    site = load_site(site_file)
+    log: list[tuple[float, str]] = []
+    t0 = time.perf_counter()
+    con = _Timed(connect(work / "warehouse.duckdb"), log)
+    t1 = time.perf_counter()
+    ingest.ingest_files(con, site, [path])
+    t2 = time.perf_counter()
+    ingest.build_and_write_clean(con, site, work / "clean.parquet")
+    t3 = time.perf_counter()
+    con.close()
+    t4 = time.perf_counter()
+    sql = sum(d for d, _ in log)
+    print(
+        f"breakdown (in process): connect {t1 - t0:.2f} s, ingest_files {t2 - t1:.2f} s, "
+        f"build_and_write_clean {t3 - t2:.2f} s, close (checkpoint) {t4 - t3:.2f} s; "
+        f"SQL {sql:.2f} s of it, Python {t3 - t0 - sql:.2f} s"
+    )
+    for seconds, text in log:
+        if seconds >= 0.05:
+            print(f"  {seconds:5.2f} s  {text[:110]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--days", type=int, default=730)
     ap.add_argument("--keep", action="store_true", help="keep the generated file for the next run")
+    ap.add_argument(
+        "--breakdown", action="store_true", help="then list the time of each SQL statement"
+    )
     args = ap.parse_args()
     OUT.mkdir(exist_ok=True)
     data = OUT / f"zone_1min_{args.days}d.csv"
@@ -141,6 +199,9 @@ def main() -> None:
         f"{summary['rows_quarantined']:,} ({'adds up' if adds_up else 'DOES NOT ADD UP'}); "
         f"reasons {summary['quarantine_reasons']}; clean rows {summary['clean_rows']:,}"
     )
+    if args.breakdown:
+        with tempfile.TemporaryDirectory() as tmp:
+            breakdown(data, Path(tmp))
     if not args.keep:
         data.unlink()
 
