@@ -1,11 +1,12 @@
 """Ingest speed and memory on two years of 1-minute data for one zone (1.05 M lines, 6 columns).
 
-Run: python benchmarks/bench_ingest.py [--days 730] [--keep] [--breakdown]
+Run: python benchmarks/bench_ingest.py [--days 730] [--keep] [--repeat 3] [--breakdown]
 Generates the export (naive local wall-clock time, so autumn's repeated hour is in it) under
 benchmarks/out/ (git-ignored), then in the same run times
   - DuckDB's bare read_csv of the file (best of 3), the reference;
   - `thermopilot ingest` of the file in a fresh state folder (a separate process: the wall time
-    a user sees, imports included), with its peak resident memory;
+    a user sees, imports included), best of 3 as the reference, with its peak resident memory
+    (the highest of the runs);
 and prints lines/s, the ratio to read_csv (target <= 10x, goal 5x), the peak memory (target
 <= 600 MB, goal 300 MB) and the accounting (rows in = kept + quarantined). `--breakdown` then
 ingests the file once more in this process and lists where the time goes: each SQL statement
@@ -167,6 +168,9 @@ def main() -> None:
     ap.add_argument("--days", type=int, default=730)
     ap.add_argument("--keep", action="store_true", help="keep the generated file for the next run")
     ap.add_argument(
+        "--repeat", type=int, default=3, help="ingest runs, best taken (as read_csv's best of 3)"
+    )
+    ap.add_argument(
         "--breakdown", action="store_true", help="then list the time of each SQL statement"
     )
     args = ap.parse_args()
@@ -179,9 +183,19 @@ def main() -> None:
     lines = sum(1 for _ in data.open("rb"))
     size_mb = data.stat().st_size / 2**20
     reference = bare_read_csv(data)
-    with tempfile.TemporaryDirectory() as tmp:
-        seconds, cpu, peak_mb, summary = timed_ingest(data, Path(tmp))
+    # the ingest measured as the reference is: best of `--repeat` runs, each in a fresh state
+    runs = []
+    for _ in range(args.repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            runs.append(timed_ingest(data, Path(tmp)))
+    seconds, cpu, peak_mb, summary = min(runs, key=lambda r: r[0])
+    peak_mb = max(r[2] for r in runs)
     ratio = seconds / reference
+    if args.repeat > 1:
+        each = ", ".join(f"{r[0]:.2f}" for r in runs)
+        print(
+            f"thermopilot ingest runs: {each} s (best of {args.repeat} below; peak = the highest)"
+        )
     adds_up = summary["rows_in"] == summary["rows_kept"] + summary["rows_quarantined"]
     print(f"file: {lines:,} lines, {size_mb:.0f} MB")
     print(f"DuckDB bare read_csv: {reference:.2f} s")
