@@ -16,20 +16,34 @@ grid as (
     join span as s using (site),
         unnest(range(s.t_first, s.t_last + interval {{ var('step_minutes') }} minute, interval {{ var('step_minutes') }} minute)) as g(ts_utc)
 ),
-joined as (
-    select
-        g.site, g.role, g.kind, g.max_fill_s, g.ts_utc, v.value,
-        last_value(case when v.value is not null then g.ts_utc end ignore nulls) over w_prev as t_prev,
-        last_value(v.value ignore nulls) over w_prev as v_prev,
-        first_value(case when v.value is not null then g.ts_utc end ignore nulls) over w_next as t_next,
-        first_value(v.value ignore nulls) over w_next as v_next
+bins as (
+    select g.site, g.role, g.kind, g.max_fill_s, g.ts_utc, v.value
     from grid as g
     left join {{ ref('trends_resampled') }} as v using (site, role, ts_utc)
+),
+-- the points with a missing bin; only their bins need the measured bins around each gap
+-- (the windows below), a point measured in every bin needs nothing more
+gappy as (
+    select site, role from bins group by site, role having count(value) < count(*)
+),
+joined as (
+    select
+        b.*,
+        last_value(case when b.value is not null then b.ts_utc end ignore nulls) over w_prev as t_prev,
+        last_value(b.value ignore nulls) over w_prev as v_prev,
+        first_value(case when b.value is not null then b.ts_utc end ignore nulls) over w_next as t_next,
+        first_value(b.value ignore nulls) over w_next as v_next
+    from bins as b
+    semi join gappy as g using (site, role)
     window
-        w_prev as (partition by g.site, g.role order by g.ts_utc
+        w_prev as (partition by b.site, b.role order by b.ts_utc
                    rows between unbounded preceding and current row),
-        w_next as (partition by g.site, g.role order by g.ts_utc
+        w_next as (partition by b.site, b.role order by b.ts_utc
                    rows between current row and unbounded following)
+    union all
+    select b.*, null::timestamptz, null::double, null::timestamptz, null::double
+    from bins as b
+    anti join gappy as g using (site, role)
 ),
 filled as (
     select
