@@ -115,3 +115,22 @@ def test_the_wide_part_is_stored_wide(tmp_path: Path) -> None:
         assert con.execute("select count(*) from raw_records").fetchone()[0] == len(df)
         assert con.execute("select count(*) from raw_long").fetchone()[0] == 0
         assert con.execute("select count(*) from raw_trends").fetchone()[0] == 5 * len(df)
+
+
+def test_raw_records_has_a_column_for_each_role_stored(tmp_path: Path) -> None:
+    """A role's column appears the first time a wide file stores it (zone_temp is always there):
+    the record path never aggregates a column that is all NULL."""
+    from pipeline.trends.warehouse import record_roles
+
+    df = _scenarios(0)["one file"][0]
+    _resampled(tmp_path / "long", LONG, [_long(df)])
+    with ingest.connect(tmp_path / "long" / "w.duckdb") as con:
+        assert record_roles(con) == ["zone_temp"]
+    sparse = df.assign(**{"SOL": df["SOL"].where(df.index % 2 == 0)})  # multi-rate: raw_long
+    _resampled(tmp_path / "wide", WIDE, [sparse])
+    with ingest.connect(tmp_path / "wide" / "w.duckdb") as con:
+        assert record_roles(con) == ["zone_temp", "outdoor_temp", "occupancy", "hvac_load"]
+        stored = con.execute(
+            "select stored_in, count(*) from raw_trends where role = 'solar' group by all"
+        ).fetchall()
+        assert stored == [("raw_long", (len(df) + 1) // 2)]

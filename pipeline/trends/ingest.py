@@ -32,6 +32,7 @@ from pipeline.trends.errors import TrendFileError
 from pipeline.trends.timestamps import sql_str
 from pipeline.trends.warehouse import (
     WarehouseBusy,
+    add_record_roles,
     connect,
     delete_samples,
     ensure_schema,
@@ -273,6 +274,7 @@ def _derive(
     with one_thread(con):  # row groups the checkpoint keeps (see one_thread)
         records = stage.records_sql(staged, name, p.seq)
         if records:
+            add_record_roles(con, stage.record_roles(staged))
             con.execute(f"insert into raw_records by name {records}")
         long = stage.long_samples_sql(staged, name, p.seq)
         if long:

@@ -586,6 +586,11 @@ def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
 RAW_LONG_COLUMNS = "site, ingest_seq, line, role, ts_utc, value, next_ts"
 
 
+def record_roles(staged: Staged) -> list[str]:
+    """The roles of a wide file's cells that every kept record has a value for (raw_records)."""
+    return [c.role for c in staged.cells if c.i not in staged.sparse]
+
+
 def records_sql(staged: Staged, site: str, seq: int) -> str | None:
     """raw_records rows of a wide file's kept records (by name): site, ingest_seq, line,
     ts_utc, next_ts (the next kept record's instant; NULL: the file's last) and a column per
@@ -593,7 +598,7 @@ def records_sql(staged: Staged, site: str, seq: int) -> str | None:
     full = [c for c in staged.cells if c.i not in staged.sparse]
     if staged.shape == "long" or not full:
         return None
-    values = ", ".join(f"s{c.i} as {c.role}" for c in full)
+    values = ", ".join(f"s{c.i} as {c.role}" for c in full)  # record_roles(staged)
     return (
         f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, line, ts_utc, "
         f"n as next_ts, {values} from _staged where reason is null"

@@ -50,7 +50,8 @@ create table if not exists raw_long (
     site varchar, ingest_seq bigint, line bigint, role varchar, ts_utc timestamptz,
     value double, next_ts timestamptz);
 create table if not exists raw_records (
-    site varchar, ingest_seq bigint, line bigint, ts_utc timestamptz, next_ts timestamptz);
+    site varchar, ingest_seq bigint, line bigint, ts_utc timestamptz, next_ts timestamptz,
+    zone_temp double);
 create table if not exists quarantine (
     site varchar, sha256 varchar, source_path varchar, line bigint, point varchar,
     raw_timestamp varchar, raw_value varchar, reason varchar);
@@ -75,26 +76,55 @@ class WarehouseBusy(ValueError):
 def ensure_schema(con: Any) -> None:
     _migrate_raw_trends(con)
     con.execute(SCHEMA)
-    for role in ROLES:  # a role added to ROLES is a column added here
-        con.execute(f"alter table raw_records add column if not exists {role} double")
-    con.execute(raw_trends_view_sql())
+    con.execute(raw_trends_view_sql(record_roles(con)))
     # working memory bounded (and spilled to disk past it), so memory does not grow with a file
     limit = os.environ.get("THERMOPILOT_DUCKDB_MEMORY", DEFAULT_MEMORY_LIMIT)
     con.execute(f"set memory_limit = '{limit}'")
 
 
-def raw_trends_view_sql() -> str:
+RECORD_KEYS = ("site", "ingest_seq", "line", "ts_utc", "next_ts")
+
+
+def record_roles(con: Any) -> list[str]:
+    """The roles raw_records has a column for: zone_temp (every site has it, so the SQL's
+    `columns(*)` over the roles always matches one) and each role some wide file stored (a
+    column is added the first time a role is stored, so the record path aggregates no column
+    that is all NULL)."""
+    cols = [
+        str(r[0])
+        for r in con.execute(
+            "select column_name from information_schema.columns "
+            "where table_name = 'raw_records' and table_schema = current_schema() "
+            "order by ordinal_position"
+        ).fetchall()
+    ]
+    return [c for c in cols if c not in RECORD_KEYS]
+
+
+def add_record_roles(con: Any, roles: list[str]) -> None:
+    """Columns in raw_records for `roles` (ROLES names only), and raw_trends over them."""
+    have = record_roles(con)
+    new = [r for r in roles if r not in have]
+    for role in new:
+        if role not in ROLES:
+            raise ValueError(f"not a role: {role!r}")
+        con.execute(f"alter table raw_records add column {role} double")
+    if new:
+        con.execute(raw_trends_view_sql(have + new))
+
+
+def raw_trends_view_sql(record_roles: list[str]) -> str:
     """raw_trends: raw_long, and raw_records one row per stored value; `stored_in` names the
     table a sample is in (a filter on it prunes the other table's part of the view)."""
-    wide = " union all ".join(
-        f"select site, ingest_seq, line, '{role}' as role, ts_utc, {role} as value, next_ts, "
-        f"'raw_records' as stored_in from raw_records where {role} is not null"
-        for role in ROLES
+    wide = "".join(
+        f" union all select site, ingest_seq, line, '{role}' as role, ts_utc, {role} as value, "
+        f"next_ts, 'raw_records' as stored_in from raw_records where {role} is not null"
+        for role in record_roles
     )
     return (
         "create or replace view raw_trends as "
         "select site, ingest_seq, line, role, ts_utc, value, next_ts, 'raw_long' as stored_in "
-        f"from raw_long union all {wide}"
+        f"from raw_long{wide}"
     )
 
 
