@@ -63,21 +63,33 @@ def inspect(path: Path, delimiter: str | None) -> Source:
 
 
 def _scan(path: Path) -> tuple[str, bytes, bytes, list[int]]:
-    """sha256, the first bytes, the last line, and the physical numbers of empty lines."""
+    """sha256, the first bytes, the last line, and the physical numbers of empty lines (looked
+    for in a second pass only where the first saw one: nearly every export has none)."""
     h = hashlib.sha256()
-    head, carry, empty = b"", b"", []
-    newlines = 0  # newlines before the current window
+    head, tail2, any_empty = b"", b"", False
     with path.open("rb") as f:
         for block in iter(lambda: f.read(BLOCK), b""):
             h.update(block)
             head = head or block[:HEAD_BYTES]
+            if not any_empty:
+                seam = tail2 + block[:2]  # an empty line may straddle two blocks
+                any_empty = any(p in b for b in (block, seam) for p in (b"\n\n", b"\n\r\n"))
+            tail2 = (tail2 + block)[-2:]
+    tail = _last_line(path) if head else b""
+    return h.hexdigest(), head, tail, _empty_line_numbers(path) if any_empty else []
+
+
+def _empty_line_numbers(path: Path) -> list[int]:
+    carry, empty = b"", []
+    newlines = 0  # newlines before the current window
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(BLOCK), b""):
             window = carry + block  # the carry lets an empty line straddle two blocks
             if b"\n\n" in window or b"\n\r\n" in window:
                 empty += _empty_lines(window, len(carry), newlines)
             newlines += window.count(b"\n") - window[-2:].count(b"\n")
             carry = window[-2:]
-    tail = _last_line(path) if head else b""
-    return h.hexdigest(), head, tail, empty
+    return empty
 
 
 def _empty_lines(window: bytes, fresh_from: int, newlines_before: int) -> list[int]:
