@@ -14,23 +14,19 @@ import pytest
 from pipeline import sqlmodels
 from pipeline.site.config import load_site
 from pipeline.trends import ingest
+from tests.trend_files import WIDE_SITE, with_points
 
-POINTS = """
-[points]
-zone_temp    = { column = "ZN-T", unit = "degF" }
-outdoor_temp = { column = "OA-T", unit = "degF" }
-solar        = { column = "SOL",  unit = "W/m2" }
-occupancy    = { column = "OCC",  unit = "count" }
-hvac_load    = { column = "LOAD", unit = "W" }
-[cleaning]
-max_hold_minutes = 20
-max_hold_minutes_cov = 45
-max_fill_minutes = 30
-"""
-WIDE = '[site]\nname = "paths"\ntimezone = "UTC"\n[trends]\nshape = "wide"\ntime_column = "Time"\n'
-LONG = (
-    '[site]\nname = "paths"\ntimezone = "UTC"\n[trends]\nshape = "long"\n'
-    'time_column = "Time"\npoint_column = "point"\nvalue_column = "value"\n'
+CLEANING = "[cleaning]\nmax_hold_minutes = 20\nmax_hold_minutes_cov = 45\nmax_fill_minutes = 30\n"
+# the test site of tests/trend_files.py, its load in W as generated here, short hold limits
+WIDE = (
+    with_points(
+        WIDE_SITE.format(zone_unit="degF", extra_trends=""),
+        hvac_load='column = "LOAD", unit = "W"',
+    )
+    + CLEANING
+)
+LONG = WIDE.replace(
+    'shape = "wide"', 'shape = "long"\npoint_column = "point"\nvalue_column = "value"'
 )
 
 
@@ -81,7 +77,7 @@ def _long(df: pd.DataFrame) -> pd.DataFrame:
 def _resampled(tmp: Path, site_text: str, frames: list[pd.DataFrame]) -> list[tuple]:
     tmp.mkdir()
     site_path = tmp / "site.toml"
-    site_path.write_text(site_text + POINTS)
+    site_path.write_text(site_text)
     files = []
     for i, df in enumerate(frames):
         files.append(tmp / f"f{i}.csv")

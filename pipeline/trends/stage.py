@@ -586,19 +586,24 @@ def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
 RAW_LONG_COLUMNS = "site, ingest_seq, line, role, ts_utc, value, next_ts"
 
 
+def _record_cells(staged: Staged) -> list[Cell]:
+    """A wide file's cells that every kept record has a value for (raw_records; the sparse
+    ones go to raw_long)."""
+    return [] if staged.shape == "long" else [c for c in staged.cells if c.i not in staged.sparse]
+
+
 def record_roles(staged: Staged) -> list[str]:
-    """The roles of a wide file's cells that every kept record has a value for (raw_records)."""
-    return [c.role for c in staged.cells if c.i not in staged.sparse]
+    return [c.role for c in _record_cells(staged)]
 
 
 def records_sql(staged: Staged, site: str, seq: int) -> str | None:
     """raw_records rows of a wide file's kept records (by name): site, ingest_seq, line,
     ts_utc, next_ts (the next kept record's instant; NULL: the file's last) and a column per
     role of the cells every kept record has a value for. None: no such cell."""
-    full = [c for c in staged.cells if c.i not in staged.sparse]
-    if staged.shape == "long" or not full:
+    full = _record_cells(staged)
+    if not full:
         return None
-    values = ", ".join(f"s{c.i} as {c.role}" for c in full)  # record_roles(staged)
+    values = ", ".join(f"s{c.i} as {c.role}" for c in full)
     return (
         f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, line, ts_utc, "
         f"n as next_ts, {values} from _staged where reason is null"

@@ -107,7 +107,7 @@ def transitions(tz: str, years: Iterable[int]) -> tuple[int, list[Transition]]:
         for d in (i for i in range(len(off) - 1) if off[i + 1] != off[i]):
             prev = off[d]
             for q in range(1, _DAY // _QUARTER + 1):  # that day again, every 15 minutes
-                at = t0 + int(d) * _DAY + q * _QUARTER
+                at = t0 + d * _DAY + q * _QUARTER
                 now = _offset(zone, at)
                 if now != prev:
                     found.append(Transition(at, prev, now))
