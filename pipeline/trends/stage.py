@@ -69,6 +69,7 @@ class Staged:
     points_found: list[str]
     points_missing: list[str]  # mapped points this file has no column (or no record) for
     sparse: tuple[int, ...] = ()  # wide cells with their own next-reading column n{i}
+    in_order: bool = False  # _staged is _checked's records as they are (see _clean_in_order)
 
     @property
     def rows_quarantined(self) -> int:
@@ -88,8 +89,15 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
     base, changes = tsql.transitions(site.site.timezone, years)
     now = now if now is not None else dt.datetime.now(dt.UTC)
     con.execute(_checked_sql(con, src, site, cells, base, changes, now))
+    if wide and _clean_in_order(con, site, cells):
+        # nearly every export: every record kept, in strictly increasing time, every cell
+        # with a value; _staged is then _checked as it is (the next record is the next line)
+        rows = int(con.execute("select count(*) from _checked").fetchone()[0])
+        con.execute(_staged_view_sql(cells))
+        found, missing = _points(con, site, cells, src)
+        return Staged(src, shape, tuple(cells), rows, rows, {}, found, missing, in_order=True)
     in_order = False
-    if wide:  # a file in time order (nearly every export): no sort of its records
+    if wide:  # a file in time order: no sort of its records
         con.execute(_staged_in_order_sql(site, cells))
         in_order = not con.execute("select count(*) from _staged where not in_order").fetchone()[0]
     if not in_order:
@@ -119,6 +127,33 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
     )
 
 
+def _clean_in_order(con: Any, site: SiteConfig, cells: list[Cell]) -> bool:
+    """Every record of the wide file kept, each with a value in every cell, and their
+    instants strictly increasing in file order: then _staged_in_order_sql would keep every
+    record with the next line as its next record, and nothing would be settled or sparse."""
+    empty = " or ".join(f"s{c.i} is null" for c in cells)
+    bad, back = con.execute(
+        f"""
+        with span as ({_span_sql()})
+        select count(*) filter (where {_late_reasons_sql(site)} is not null or {empty}),
+               count(*) filter (where ts_utc <= prev_ts or rec <= prev_rec)
+        from (select *, lag(ts_utc) over () as prev_ts, lag(rec) over () as prev_rec
+              from _checked) as c, span
+        """
+    ).fetchone()
+    return not bad and not back
+
+
+def _staged_view_sql(cells: list[Cell]) -> str:
+    """_staged of a file that _clean_in_order accepts, as a view of _checked: the columns
+    _staged_in_order_sql gives, with `n` left to the reader (records_sql: the next line)."""
+    keep = ", ".join(["rec", "line", "ts_utc"] + [f"s{c.i}" for c in cells])
+    return (
+        f"create or replace temp view _staged as select {keep}, null::varchar as reason, "
+        "null::varchar as conflict_with, false as dup from _checked"
+    )
+
+
 def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
     """Wide cells that some kept records leave empty (multi-rate exports)."""
     if not cells:
@@ -132,8 +167,13 @@ def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
 
 
 def drop(con: Any) -> None:
+    kind = con.execute(
+        "select table_type from information_schema.tables where table_name = '_staged'"
+    ).fetchone()
+    if kind:
+        con.execute(f"drop {'view' if kind[0] == 'VIEW' else 'table'} _staged")
     con.execute(
-        "drop table if exists _staged; drop table if exists _checked; drop view if exists _rec; "
+        "drop table if exists _checked; drop view if exists _rec; "
         "drop table if exists _read; drop table if exists _empty"
     )
 
@@ -244,9 +284,12 @@ def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> N
                 "a file of another site, or the wrong site file?",
             )
         texts = [f"{_col(src, c.point)} as x{c.i}" for c in cells]
+        # the number each cell holds, cast once, here (the read runs on every thread)
+        texts += [f"try_cast({_col(src, c.point)} as double) as v{c.i}" for c in cells]
     else:
         _require_columns(src, site, [t.time_column, t.point_column, t.value_column], "long-format")
         texts = [f"trim({_col(src, t.point_column)}) as point", f"{_col(src, t.value_column)} as x"]
+        texts += [f"try_cast({_col(src, t.value_column)} as double) as v"]
     raw, typed, naive, utc = _time_sql(src, site, _guess(con, src, site))
     every = [raw] + [_col(src, c) for c in _columns(src, site) if _col(src, c) != raw]
     blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
@@ -493,22 +536,20 @@ def _values_sql(cells: list[Cell], wide: bool) -> tuple[str, str]:
     A long record has one cell, whose unit follows from its point."""
     if wide:
         parsed = ", ".join(
-            f"try_cast(r.x{c.i} as double) as v{c.i}, {_empty_sql(f'r.x{c.i}')} as e{c.i}"
-            for c in cells
+            f"r.v{c.i} as v{c.i}, {_empty_sql(f'r.v{c.i}', f'r.x{c.i}')} as e{c.i}" for c in cells
         )
         return parsed, ", ".join(f"{si_sql(f'v{c.i}', c.unit)} as s{c.i}" for c in cells)
     role = " ".join(f"when {sql_str(c.point)} then {sql_str(c.role)}" for c in cells)
     si = " ".join(f"when {sql_str(c.point)} then {si_sql('v0', c.unit)}" for c in cells)
     parsed = (
-        f"r.point, case r.point {role} end as role, "
-        f"try_cast(r.x as double) as v0, {_empty_sql('r.x')} as e0"
+        f"r.point, case r.point {role} end as role, r.v as v0, {_empty_sql('r.v', 'r.x')} as e0"
     )
     return parsed, f"case point {si} end as s0"
 
 
-def _empty_sql(text: str) -> str:
-    """SQL: the cell `text` holds nothing (NULL or blanks); a number is never looked at again."""
-    return f"(case when try_cast({text} as double) is not null then false else coalesce(trim({text}), '') = '' end)"
+def _empty_sql(number: str, text: str) -> str:
+    """SQL: the cell holds nothing (NULL or blanks); the text of a number is not looked at."""
+    return f"({number} is null and coalesce(trim({text}), '') = '')"
 
 
 def _cell_reason(i: int, lo: str, hi: str) -> str:
@@ -604,9 +645,11 @@ def records_sql(staged: Staged, site: str, seq: int) -> str | None:
     if not full:
         return None
     values = ", ".join(f"s{c.i} as {c.role}" for c in full)
+    # in order: the next record is the next line (a streaming window, in file order)
+    n = "lead(ts_utc) over ()" if staged.in_order else "n"
     return (
         f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, line, ts_utc, "
-        f"n as next_ts, {values} from _staged where reason is null"
+        f"{n} as next_ts, {values} from _staged where reason is null"
     )
 
 

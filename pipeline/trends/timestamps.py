@@ -134,7 +134,9 @@ def _ts(t: dt.datetime) -> str:
 
 
 def _minus(naive: str, offset_s: int) -> str:
-    return f"timezone('UTC', {naive} - to_seconds({offset_s}))"
+    """SQL: the instant of local time `naive` at `offset_s` east of UTC, in integer
+    microseconds (exact, and ~25x cheaper than ICU's timezone('UTC', ...) per value)."""
+    return f"make_timestamptz(epoch_us({naive}) - {offset_s * 1_000_000})"
 
 
 def local_to_utc_sql(naive: str, occurrence: str, base: int, changes: list[Transition]) -> str:
