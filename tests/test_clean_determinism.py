@@ -15,7 +15,6 @@ import pytest
 from pipeline.paths import PROJECT_ROOT
 from pipeline.site.config import load_site
 from pipeline.trends import ingest
-from pipeline.trends.warehouse import one_thread
 
 
 @pytest.mark.slow
@@ -34,11 +33,3 @@ def test_identical_builds_give_identical_clean_tables(tmp_path: Path) -> None:
             # building leaves the connection's own setting as it found it
             assert con.execute("select current_setting('threads')").fetchone()[0] == n
     assert len(hashes) == 1
-
-
-def test_one_thread_restores_the_thread_count(tmp_path: Path) -> None:
-    with ingest.connect(tmp_path / "wh.duckdb") as con:
-        con.execute("SET threads TO 2")
-        with one_thread(con):
-            assert con.execute("select current_setting('threads')").fetchone()[0] == 1
-        assert con.execute("select current_setting('threads')").fetchone()[0] == 2

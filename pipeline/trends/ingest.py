@@ -36,7 +36,6 @@ from pipeline.trends.warehouse import (
     connect,
     delete_samples,
     ensure_schema,
-    one_thread,
 )
 
 if TYPE_CHECKING:  # numpy, pandas and pyarrow are imported where used (CLI start-up time)
@@ -271,14 +270,13 @@ def _derive(
     """Stage one file, write its samples and quarantined records, archive it, record it."""
     name = site.site.name
     staged = stage.stage(con, p.src, site, now)
-    with one_thread(con):  # row groups the checkpoint keeps (see one_thread)
-        records = stage.records_sql(staged, name, p.seq)
-        if records:
-            add_record_roles(con, stage.record_roles(staged))
-            con.execute(f"insert into raw_records by name {records}")
-        long = stage.long_samples_sql(staged, name, p.seq)
-        if long:
-            con.execute(f"insert into raw_long ({stage.RAW_LONG_COLUMNS}) {long}")
+    records = stage.records_sql(staged, name, p.seq)
+    if records:
+        add_record_roles(con, stage.record_roles(staged))
+        con.execute(f"insert into raw_records by name {records}")
+    long = stage.long_samples_sql(staged, name, p.seq)
+    if long:
+        con.execute(f"insert into raw_long ({stage.RAW_LONG_COLUMNS}) {long}")
     con.execute(f"insert into quarantine {stage.quarantine_sql(staged, name, p.source_path)}")
     stage.drop(con)
     if p.new:

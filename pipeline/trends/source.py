@@ -18,6 +18,7 @@ from pipeline.trends.errors import TrendFileError
 BLOCK = 1 << 20
 HEAD_BYTES = 1 << 16  # enough for the header and the lines the delimiter is sniffed from
 _EMPTY_LINE = re.compile(rb"\n(?=\r?\n)")  # a newline followed by an empty line
+_ANY_EMPTY_LINE = re.compile(rb"\n\r?\n")  # one pass over a block (two `in` tests: two)
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ def _scan(path: Path) -> tuple[str, bytes, bytes, list[int]]:
             head = head or block[:HEAD_BYTES]
             if not any_empty:
                 seam = tail2 + block[:2]  # an empty line may straddle two blocks
-                any_empty = any(p in b for b in (block, seam) for p in (b"\n\n", b"\n\r\n"))
+                any_empty = bool(_ANY_EMPTY_LINE.search(block) or _ANY_EMPTY_LINE.search(seam))
             tail2 = (tail2 + block)[-2:]
     tail = _last_line(path) if head else b""
     return h.hexdigest(), head, tail, _empty_line_numbers(path) if any_empty else []

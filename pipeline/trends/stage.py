@@ -1,10 +1,13 @@
 """Stage one raw export in DuckDB: read, parse and validate every record in SQL.
 
-Two temp tables, one row per record (a line of the file, a row of a parquet):
-  _rec     what was read: the raw text of the timestamp and of each mapped cell, and their
-           parsed values (the timestamp as naive local time or as an instant with an offset)
-  _staged  what it means: line, UTC instant, SI values and the reason it is quarantined
-           (NULL: kept)
+Temp tables (or views), one row per record (a line of the file, a row of a parquet):
+  _rec      what was read: the raw text of the timestamp and of each mapped cell, and their
+            parsed values (the timestamp as naive local time or as an instant with an offset,
+            each cell as a number)
+  _checked  the record on its own: line, UTC instant, SI values, the first reason it gives
+  _staged   what it means: _checked with the reason it is quarantined (NULL: kept), the next
+            record in time and whether another shares its instant. For a clean wide file in
+            time order (nearly every export) both are views over _rec: nothing to settle.
 `records_sql`, `long_samples_sql` and `quarantine_sql` select from them what goes to raw_trends
 (raw_records, raw_long) and quarantine.
 
@@ -88,14 +91,19 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
     ]
     base, changes = tsql.transitions(site.site.timezone, years)
     now = now if now is not None else dt.datetime.now(dt.UTC)
-    con.execute(_checked_sql(con, src, site, cells, base, changes, now))
-    if wide and _clean_in_order(con, site, cells):
-        # nearly every export: every record kept, in strictly increasing time, every cell
-        # with a value; _staged is then _checked as it is (the next record is the next line)
-        rows = int(con.execute("select count(*) from _checked").fetchone()[0])
-        con.execute(_staged_view_sql(cells))
-        found, missing = _points(con, site, cells, src)
-        return Staged(src, shape, tuple(cells), rows, rows, {}, found, missing, in_order=True)
+    checked = _checked_sql(con, src, site, cells, base, changes, now)
+    if wide:
+        # nearly every export: every record kept, in strictly increasing time, every cell with
+        # a value. Then _checked need not be stored (a view over _read) and is _staged as it
+        # is, the next record being the next line.
+        con.execute(f"create or replace temp view _checked as {checked}")
+        if _clean_in_order(con, site, cells):
+            rows = int(con.execute("select count(*) from _checked").fetchone()[0])
+            con.execute(_staged_view_sql(cells))
+            found, missing = _points(con, site, cells, src)
+            return Staged(src, shape, tuple(cells), rows, rows, {}, found, missing, in_order=True)
+        con.execute("drop view _checked")
+    con.execute(f"create or replace temp table _checked as {checked}")
     in_order = False
     if wide:  # a file in time order: no sort of its records
         con.execute(_staged_in_order_sql(site, cells))
@@ -130,18 +138,28 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
 def _clean_in_order(con: Any, site: SiteConfig, cells: list[Cell]) -> bool:
     """Every record of the wide file kept, each with a value in every cell, and their
     instants strictly increasing in file order: then _staged_in_order_sql would keep every
-    record with the next line as its next record, and nothing would be settled or sparse."""
-    empty = " or ".join(f"s{c.i} is null" for c in cells)
-    bad, back = con.execute(
+    record with the next line as its next record, and nothing would be settled or sparse.
+    With every record through the record checks (r0), the span is that of all of them, and
+    a record outside it or before the floor exists iff the first or the last one is."""
+    empty = " or ".join(["nothing"] + [f"s{c.i} is null" for c in cells])
+    clean = con.execute(  # one pass, on every thread
         f"""
-        with span as ({_span_sql()})
-        select count(*) filter (where {_late_reasons_sql(site)} is not null or {empty}),
-               count(*) filter (where ts_utc <= prev_ts or rec <= prev_rec)
-        from (select *, lag(ts_utc) over () as prev_ts, lag(rec) over () as prev_rec
-              from _checked) as c, span
+        select bad = 0 and not ({_outside_span_sql("lo", "hi")}) and not ({_implausible_sql(site, "lo")})
+        from (select q[1] as q1, q[2] as q3, n, bad, lo, hi
+              from (select quantile_cont(ts_utc, [0.25, 0.75]) as q, count(*) as n,
+                           count(*) filter (where r0 is not null or {empty}) as bad,
+                           min(ts_utc) as lo, max(ts_utc) as hi
+                    from _checked))
         """
-    ).fetchone()
-    return not bad and not back
+    ).fetchone()[0]
+    if not clean:
+        return False
+    back = con.execute(  # a streaming window in file order (one thread; only two columns)
+        "select count(*) filter (where ts_utc <= prev_ts or rec <= prev_rec) from ("
+        "select ts_utc, rec, lag(ts_utc) over () as prev_ts, lag(rec) over () as prev_rec "
+        "from _checked)"
+    ).fetchone()[0]
+    return not back
 
 
 def _staged_view_sql(cells: list[Cell]) -> str:
@@ -167,15 +185,13 @@ def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
 
 
 def drop(con: Any) -> None:
-    kind = con.execute(
-        "select table_type from information_schema.tables where table_name = '_staged'"
-    ).fetchone()
-    if kind:
-        con.execute(f"drop {'view' if kind[0] == 'VIEW' else 'table'} _staged")
-    con.execute(
-        "drop table if exists _checked; drop view if exists _rec; "
-        "drop table if exists _read; drop table if exists _empty"
-    )
+    """Drop the temp tables and views of `stage` (_staged and _checked are either)."""
+    for name in ("_staged", "_checked", "_rec", "_read", "_empty"):
+        kind = con.execute(
+            "select table_type from information_schema.tables where table_name = ?", [name]
+        ).fetchone()
+        if kind:
+            con.execute(f"drop {'view' if kind[0] == 'VIEW' else 'table'} {name}")
 
 
 # ---- what is read ---------------------------------------------------------------------------
@@ -443,7 +459,6 @@ def _checked_sql(
     keep = ["rec", "line", "ts_utc"] + ([] if wide else ["point", "role"])
     keep += [f"s{c.i}" for c in cells] if wide else ["s0"]
     return f"""
-        create or replace temp table _checked as
         with p as (
             select r.rec, {line} as line, r.naive, r.utc_off, {parsed}
             from _rec r {empty_join}
@@ -585,13 +600,20 @@ def _record_reasons_sql(
 
 def _late_reasons_sql(site: SiteConfig) -> str:
     """Reasons that need the whole file (its span) or come after every other check."""
-    reach = f"((q3 - q1) * 2 + interval {SPAN_TOLERANCE_DAYS} day)"
-    floor = site.trends.min_timestamp_utc.isoformat()
     return f"""coalesce(r0,
-        case when span.n > {SPAN_MIN_RECORDS} and (ts_utc < q1 - {reach} or ts_utc > q3 + {reach})
-             then 'timestamp_outside_file_span' end,
-        case when ts_utc < timestamptz '{floor}' then 'timestamp_implausible' end,
+        case when {_outside_span_sql("ts_utc", "ts_utc")} then 'timestamp_outside_file_span' end,
+        case when {_implausible_sql(site, "ts_utc")} then 'timestamp_implausible' end,
         case when nothing then 'missing_value' end)"""
+
+
+def _outside_span_sql(lo: str, hi: str) -> str:
+    """SQL: instants from `lo` to `hi` reach outside the span (q1, q3, n of _span_sql)."""
+    reach = f"((q3 - q1) * 2 + interval {SPAN_TOLERANCE_DAYS} day)"
+    return f"n > {SPAN_MIN_RECORDS} and ({lo} < q1 - {reach} or {hi} > q3 + {reach})"
+
+
+def _implausible_sql(site: SiteConfig, ts: str) -> str:
+    return f"{ts} < timestamptz '{site.trends.min_timestamp_utc.isoformat()}'"
 
 
 def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
@@ -644,13 +666,14 @@ def records_sql(staged: Staged, site: str, seq: int) -> str | None:
     full = _record_cells(staged)
     if not full:
         return None
-    values = ", ".join(f"s{c.i} as {c.role}" for c in full)
-    # in order: the next record is the next line (a streaming window, in file order)
-    n = "lead(ts_utc) over ()" if staged.in_order else "n"
-    return (
-        f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, line, ts_utc, "
-        f"{n} as next_ts, {values} from _staged where reason is null"
-    )
+    values = ", ".join(f"s.s{c.i} as {c.role}" for c in full)
+    head = f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, s.line, s.ts_utc"
+    if staged.in_order:  # the next record is the next one read (a join runs on every thread)
+        return (
+            f"{head}, x.ts_utc as next_ts, {values} "
+            "from _staged as s left join _staged as x on x.rec = s.rec + 1"
+        )
+    return f"{head}, s.n as next_ts, {values} from _staged as s where s.reason is null"
 
 
 def long_samples_sql(staged: Staged, site: str, seq: int) -> str | None:

@@ -22,13 +22,11 @@ DuckDB has a single writer per file: a second process that opens the warehouse w
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -170,20 +168,6 @@ def set_next_ts(con: Any, where: str = "true", params: list[Any] | None = None) 
             """,
             params or [],
         )
-
-
-@contextlib.contextmanager
-def one_thread(con: Any) -> Iterator[None]:
-    """One DuckDB thread inside the block, for a large append to a table of the warehouse:
-    appended by two threads, the rows land in two sets of row groups that the next checkpoint
-    merges and compresses all over again (about as long as the append itself); by one, the
-    row groups it writes are kept as they are. The rows are the same either way."""
-    prev = int(con.execute("select current_setting('threads')").fetchone()[0])
-    con.execute("SET threads TO 1")
-    try:
-        yield
-    finally:
-        con.execute(f"SET threads TO {prev}")
 
 
 def connect(database: str | Path | None = None, wait_s: float | None = None) -> Any:

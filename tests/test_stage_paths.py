@@ -1,0 +1,117 @@
+"""A clean wide file in time order (nearly every export) is staged by a short path: _checked
+and _staged stay views, and the next record is the next line. It must stage exactly what the
+general path stages, and any file it does not describe must take the general path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline.site.config import load_site
+from pipeline.trends import source, stage
+from pipeline.trends.warehouse import memory_connection
+from tests.trend_files import wide_frame, wide_site, write_wide
+
+
+def _staged(path: Path, site_path: Path, general: bool, monkeypatch: pytest.MonkeyPatch):
+    """(in_order, rows_in, rows_kept, the raw_records rows, the quarantined lines)."""
+    site = load_site(site_path)
+    with monkeypatch.context() as m:
+        if general:
+            m.setattr(stage, "_clean_in_order", lambda *a: False)
+        with memory_connection() as con:
+            st = stage.stage(con, source.inspect(path, None), site)
+            records = con.execute(
+                f"select * from ({stage.records_sql(st, 'x', 1)}) order by line"
+            ).fetchall()
+            quarantined = con.execute(
+                f"select line, reason from ({stage.quarantine_sql(st, 'x', str(path))}) "
+                "as q(a, b, c, line, d, e, f, reason, g) order by line"
+            ).fetchall()
+    return st.in_order, st.rows_in, st.rows_kept, records, quarantined
+
+
+# a day of 1-minute records across autumn's repeated hour (naive local time, in file order)
+AUTUMN = wide_frame("2024-11-03 00:00", periods=1440, freq="1min")
+AUTUMN = AUTUMN.assign(
+    Time=pd.date_range("2024-11-03 04:00", periods=1440, freq="1min", tz="UTC")
+    .tz_convert("America/New_York")
+    .strftime("%m/%d/%Y %H:%M")
+)
+
+
+@pytest.mark.parametrize(
+    "frame",
+    [
+        wide_frame(),
+        AUTUMN,
+        # offsets on every value, in ISO 8601
+        wide_frame().assign(
+            Time=pd.date_range("2024-06-03 04:00", periods=96, freq="15min", tz="UTC")
+            .tz_convert("-04:00")
+            .strftime("%Y-%m-%dT%H:%M:%S%z")
+        ),
+    ],
+    ids=["clean", "autumn repeated hour", "offsets"],
+)
+def test_the_short_path_stages_what_the_general_path_stages(
+    tmp_path: Path, frame: pd.DataFrame, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    site = wide_site(tmp_path)
+    path = write_wide(tmp_path, frame)
+    short = _staged(path, site, general=False, monkeypatch=monkeypatch)
+    general = _staged(path, site, general=True, monkeypatch=monkeypatch)
+    assert short[0] is True and general[0] is False
+    assert short[1:] == general[1:]
+    assert short[2] == len(frame) and len(short[3]) == len(frame)
+    # next_ts is the next record's instant, the last record's NULL
+    assert [r[4] for r in short[3][:-1]] == [r[3] for r in short[3][1:]]
+    assert short[3][-1][4] is None
+
+
+def _swap(df: pd.DataFrame) -> pd.DataFrame:
+    return df.iloc[[0, 2, 1] + list(range(3, len(df)))]
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        pytest.param(_swap, id="two records out of time order"),
+        pytest.param(lambda df: pd.concat([df.iloc[:5], df.iloc[4:]]), id="an instant twice"),
+        pytest.param(
+            lambda df: df.assign(SOL=df["SOL"].where(df.index != 7, "")), id="an empty cell"
+        ),
+        pytest.param(lambda df: df.assign(OCC=df["OCC"].where(df.index != 7, "x")), id="garbage"),
+        pytest.param(
+            lambda df: df.assign(LOAD=df["LOAD"].where(df.index != 7, "9e9")), id="out of range"
+        ),
+        pytest.param(
+            lambda df: df.assign(Time=df["Time"].where(df.index != 50, "01/01/1970 00:00")),
+            id="a record before the floor",
+        ),
+    ],
+)
+def test_any_other_file_takes_the_general_path(
+    tmp_path: Path, change, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    site = wide_site(tmp_path)
+    path = write_wide(tmp_path, change(wide_frame()))
+    in_order, *_ = _staged(path, site, general=False, monkeypatch=monkeypatch)
+    assert in_order is False
+
+
+def test_a_record_outside_the_span_takes_the_general_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A glitch a year after the bulk (after the floor, in time order): quarantined as
+    timestamp_outside_file_span, so not the short path."""
+    df = wide_frame()
+    late = df.iloc[[-1]].assign(Time="06/03/2025 00:00")
+    site = wide_site(tmp_path)
+    path = write_wide(tmp_path, pd.concat([df, late]))
+    in_order, rows_in, kept, _, quarantined = _staged(path, site, False, monkeypatch)
+    assert in_order is False
+    assert (rows_in, kept) == (len(df) + 1, len(df))
+    assert quarantined == [(len(df) + 2, "timestamp_outside_file_span")]
