@@ -386,26 +386,25 @@ def clean_sql(con: Any, site: SiteConfig) -> str:
     step is then a long gap)."""
     name = site.site.name
     local = f"timezone({sql_str(site.site.timezone)}, ts_utc)"
+    minute = f"hour({local}) * 60 + minute({local})"
     minutes = [
         int(r[0])
         for r in con.execute(
-            f"select distinct hour({local}) * 60 + minute({local}) from trends_15min "
-            "where site = ? order by 1",
-            [name],
+            f"select distinct {minute} from trends_15min where site = ? order by 1", [name]
         ).fetchall()
     ]
-    sin, cos = _time_of_day(minutes)
     regime = _regime_sql(site, _boundaries(con, site))
     missing = " or ".join(f"{clean_column(r)} is null" for r in site.points)
     gap = f"case when {missing} then 2 else gap_flag end" if missing else "gap_flag"
     values = [c for c in CLEAN_COLUMNS if c not in ("tod_sin", "tod_cos", "regime", "gap_flag")]
     return f"""
-        select {", ".join(values)},
-               {_lookup_sql(f"hour({local}) * 60 + minute({local})", minutes, sin)} as tod_sin,
-               {_lookup_sql(f"hour({local}) * 60 + minute({local})", minutes, cos)} as tod_cos,
+        select {", ".join(values)}, tod.tod_sin, tod.tod_cos,
                {regime} as regime,
                ({gap})::tinyint as gap_flag
-        from trends_15min where site = {sql_str(name)} order by ts_utc
+        from (select *, {minute} as minute_of_day from trends_15min
+              where site = {sql_str(name)}) as t
+        left join ({_time_of_day_sql(minutes)}) as tod using (minute_of_day)
+        order by ts_utc
     """
 
 
@@ -417,12 +416,17 @@ def _time_of_day(minutes: list[int]) -> tuple[list[float], list[float]]:
     return [math.sin(a) for a in angles], [math.cos(a) for a in angles]
 
 
-def _lookup_sql(key: str, keys: list[int], values: list[float]) -> str:
-    """SQL: values[i] where `key` = keys[i]; doubles from their shortest text, so exact."""
-    if not keys:
-        return "null::double"
-    arms = " ".join(f"when {k} then '{v!r}'::double" for k, v in zip(keys, values, strict=True))
-    return f"case {key} {arms} end"
+def _time_of_day_sql(minutes: list[int]) -> str:
+    """SQL: a row (minute_of_day, tod_sin, tod_cos) per minute of the day in `minutes` (a join,
+    not a CASE of a hundred arms per row); doubles from their shortest text, so exact."""
+    sin, cos = _time_of_day(minutes)
+    rows = ", ".join(
+        f"({m}, '{s!r}'::double, '{c!r}'::double)"
+        for m, s, c in zip(minutes, sin, cos, strict=True)
+    )
+    if not rows:
+        return "select null::integer as minute_of_day, null::double as tod_sin, null::double as tod_cos"
+    return f"select * from (values {rows}) as v(minute_of_day, tod_sin, tod_cos)"
 
 
 def _boundaries(con: Any, site: SiteConfig) -> list[tuple[str, dt.datetime]]:

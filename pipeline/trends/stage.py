@@ -375,11 +375,12 @@ def _create_empty_lines(con: Any, empty: list[int]) -> None:
 
 def _require_timestamps(con: Any, src: Source, site: SiteConfig) -> None:
     """A file none of whose timestamps reads is unreadable, not a file of quarantined lines."""
-    parsed, total, first = con.execute(
-        "select count(*) filter (where naive is not null or utc_off is not null), count(*), "
-        "first(raw_ts order by rec) from _rec"
+    parsed, total = con.execute(
+        "select count(*) filter (where naive is not null or utc_off is not null), count(*) "
+        "from _rec"
     ).fetchone()
     if total and not parsed:
+        first = con.execute("select raw_ts from _rec order by rec limit 1").fetchone()[0]
         fmt = site.trends.time_format
         want = f"format {fmt!r}" if fmt else "ISO 8601 or one consistent date-time format"
         raise TrendFileError(
