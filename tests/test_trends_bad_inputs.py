@@ -255,6 +255,20 @@ TIMESTAMP_CASES = [
     # (what, Time column, extra [trends] keys, {line: reason} expected in quarantine)
     ("offsets, then naive local time", _with_offsets(60, "-04:00"), "", {}),
     ("naive local time after Z", _with_offsets(10, "Z"), "", {}),
+    # a declared format: a value with an offset is still that instant (a format without
+    # Z, + or - looks for offsets only where the format does not parse)
+    (
+        "a declared format, offsets first",
+        _with_offsets(60, "-04:00")[:60] + list(LOCAL[60:].strftime("%m/%d/%Y %H:%M")),
+        'time_format = "%m/%d/%Y %H:%M"',
+        {},
+    ),
+    (
+        "a declared format with dashes, Z first",
+        _with_offsets(10, "Z"),
+        'time_format = "%Y-%m-%d %H:%M:%S"',
+        {},
+    ),
     (
         "a file dated 1970",
         list(pd.date_range("1970-01-01", periods=96, freq="15min").strftime("%m/%d/%Y %H:%M")),
