@@ -8,11 +8,21 @@ with span as (
     from {{ ref('trends_resampled') }} group by site
 ),
 roles as (
-    select distinct site, role, kind, max_fill_s from {{ ref('trends_resampled') }}
+    select site, role, any_value(kind) as kind, any_value(max_fill_s) as max_fill_s,
+           count(value) as n
+    from {{ ref('trends_resampled') }} group by site, role
+),
+-- the points with a missing bin (trends_resampled's bins lie on the grid, one per point and
+-- step): only these go on the grid and through the windows below, which find the measured
+-- bins around each gap; a point measured in every bin needs neither
+gappy as (
+    select r.site, r.role, r.kind, r.max_fill_s
+    from roles as r join span as s using (site)
+    where r.n < (epoch_ms(s.t_last) - epoch_ms(s.t_first)) // ({{ var('step_seconds') }} * 1000) + 1
 ),
 grid as (
     select r.site, r.role, r.kind, r.max_fill_s, g.ts_utc
-    from roles as r
+    from gappy as r
     join span as s using (site),
         unnest(range(s.t_first, s.t_last + interval {{ var('step_minutes') }} minute, interval {{ var('step_minutes') }} minute)) as g(ts_utc)
 ),
@@ -20,11 +30,6 @@ bins as (
     select g.site, g.role, g.kind, g.max_fill_s, g.ts_utc, v.value
     from grid as g
     left join {{ ref('trends_resampled') }} as v using (site, role, ts_utc)
-),
--- the points with a missing bin; only their bins need the measured bins around each gap
--- (the windows below), a point measured in every bin needs nothing more
-gappy as (
-    select site, role from bins group by site, role having count(value) < count(*)
 ),
 joined as (
     select
@@ -34,15 +39,15 @@ joined as (
         first_value(case when b.value is not null then b.ts_utc end ignore nulls) over w_next as t_next,
         first_value(b.value ignore nulls) over w_next as v_next
     from bins as b
-    semi join gappy as g using (site, role)
     window
         w_prev as (partition by b.site, b.role order by b.ts_utc
                    rows between unbounded preceding and current row),
         w_next as (partition by b.site, b.role order by b.ts_utc
                    rows between current row and unbounded following)
     union all
-    select b.*, null::timestamptz, null::double, null::timestamptz, null::double
-    from bins as b
+    select v.site, v.role, v.kind, v.max_fill_s, v.ts_utc, v.value,
+           null::timestamptz, null::double, null::timestamptz, null::double
+    from {{ ref('trends_resampled') }} as v
     anti join gappy as g using (site, role)
 ),
 filled as (
