@@ -115,3 +115,33 @@ def test_a_record_outside_the_span_takes_the_general_path(
     assert in_order is False
     assert (rows_in, kept) == (len(df) + 1, len(df))
     assert quarantined == [(len(df) + 2, "timestamp_outside_file_span")]
+
+
+def test_a_quarantined_record_keeps_its_texts_as_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The read keeps only the texts that do not parse; a quarantined record's raw timestamp
+    and cells are read again from the file, exactly as written (a number's own digits too)."""
+    df = wide_frame()
+    df.loc[3, ["Time", "ZN-T", "OA-T"]] = [" 06/03/2024 00:45 ", "150.00", "+1e2"]  # too hot
+    df.loc[9, ["SOL", "OCC"]] = ["sunny", ""]
+    df.loc[11, "Time"] = "yesterday"
+    path = write_wide(tmp_path, df)
+    site = wide_site(tmp_path)
+    *_, quarantined = _staged(path, site, False, monkeypatch)
+    assert [line for line, _ in quarantined] == [5, 11, 13]
+    with memory_connection() as con:
+        st = stage.stage(con, source.inspect(path, None), load_site(site))
+        rows = con.execute(
+            f"select line, raw_timestamp, raw_value from ({stage.quarantine_sql(st, 'x', 'p')}) "
+            "as q(a, b, c, line, d, raw_timestamp, raw_value, e, f) order by line"
+        ).fetchall()
+
+    def cells(i: int) -> str:  # the mapped cells as the quarantine lists them
+        return "; ".join(f"{c}={df.loc[i, c]}" for c in ["ZN-T", "OA-T", "SOL", "OCC", "LOAD"])
+
+    assert rows == [
+        (5, " 06/03/2024 00:45 ", cells(3)),
+        (11, df.loc[9, "Time"], cells(9)),
+        (13, "yesterday", cells(11)),
+    ]

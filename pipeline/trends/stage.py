@@ -121,6 +121,8 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
     for i in sparse:  # a cell some kept records leave empty: its own next reading
         con.execute(f"alter table _staged add column n{i} timestamptz")
         con.execute(_next_sql(f"n{i}", wide, f"s{i} is not null"))
+    if wide and kept < rows_in:
+        _create_texts(con, src, site, tuple(cells))
     found, missing = _points(con, site, cells, src)
     return Staged(
         src,
@@ -186,7 +188,7 @@ def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
 
 def drop(con: Any) -> None:
     """Drop the temp tables and views of `stage` (_staged and _checked are either)."""
-    for name in ("_staged", "_checked", "_rec", "_read", "_empty"):
+    for name in ("_staged", "_checked", "_rec", "_read", "_empty", "_text"):
         kind = con.execute(
             "select table_type from information_schema.tables where table_name = ?", [name]
         ).fetchone()
@@ -311,34 +313,62 @@ def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> N
     blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
     # nearly every record starts with a visible character: only the others are looked at whole
     blank = f"case when ascii({raw}) > 32 then false else {blank} end"
+    # a wide file's texts only where they do not parse (all a record's checks need of them;
+    # storing every text costs more than the rest of the read): a quarantined record's are
+    # read again (_create_texts)
+    keep = "raw_ts, * exclude (raw_ts, tts, typed_ts)"
+    if t.shape == "wide":
+        xs = [f"x{c.i}" for c in cells]
+        keep = (
+            "case when naive is null and utc_off is null then raw_ts end as raw_ts, "
+            f"* exclude (raw_ts, tts, typed_ts, {', '.join(xs)}), "
+            + ", ".join(f"case when v{c.i} is null then x{c.i} end as x{c.i}" for c in cells)
+        )
     # read in parallel, in file order: a record's number is its row id (a row_number() window
     # would read the file on one thread); blank records are kept here and skipped by _rec
     sql = f"""
         create or replace temp table _read as
-        select raw_ts, {naive} as naive, {utc} as utc_off, * exclude (raw_ts, tts, typed_ts)
-        from (
-            select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(texts)},
-                   {blank} as blank
-            from {_reader(src)}
+        select {keep} from (
+            select raw_ts, {naive} as naive, {utc} as utc_off, *
+            from (
+                select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(texts)},
+                       {blank} as blank
+                from {_reader(src)}
+            )
         )
     """
     try:
         con.execute(sql)
     except duckdb.Error as e:
         raise _read_error(src, e) from e
-    # row ids count from an offset inside a transaction, and are consecutive in file order
-    first, last, n = con.execute("select min(rowid), max(rowid), count(*) from _read").fetchone()
-    rec = (
-        f"rowid + {1 - int(first)}"
-        if n and last - first + 1 == n
-        else "row_number() over (order by rowid)"
-    )
     con.execute(
         "create or replace temp view _rec as select * exclude (blank) "
-        f"from (select {rec} as rec, * from _read) where not blank"
+        f"from (select {_rec_sql(con, '_read')} as rec, * from _read) where not blank"
     )
     if src.empty_lines:
         _create_empty_lines(con, src.empty_lines)
+
+
+def _rec_sql(con: Any, table: str) -> str:
+    """SQL: a record's number (1, 2, ...) in a table the file was read into, in file order."""
+    # row ids count from an offset inside a transaction, and are consecutive in file order
+    first, last, n = con.execute(f"select min(rowid), max(rowid), count(*) from {table}").fetchone()
+    if n and last - first + 1 == n:
+        return f"rowid + {1 - int(first)}"
+    return "row_number() over (order by rowid)"
+
+
+def _create_texts(con: Any, src: Source, site: SiteConfig, cells: tuple[Cell, ...]) -> None:
+    """_text: every record's texts (rec, raw_ts, x{i}) as _read would hold them all: the file
+    read again, for the raw text of its quarantined records."""
+    raw = _col(src, site.trends.time_column)
+    texts = ", ".join([f"{raw} as raw_ts"] + [f"{_col(src, c.point)} as x{c.i}" for c in cells])
+    con.execute(f"create or replace temp table _text_read as select {texts} from {_reader(src)}")
+    con.execute(
+        "create or replace temp table _text as "
+        f"select {_rec_sql(con, '_text_read')} as rec, * from _text_read"
+    )
+    con.execute("drop table _text_read")
 
 
 def _guess(con: Any, src: Source, site: SiteConfig) -> str | None:
@@ -720,7 +750,10 @@ def quarantine_sql(staged: Staged, site: str, source_path: str) -> str:
             + ", ".join(f"{sql_str(c.point + '=')} || coalesce(r.x{c.i}, '')" for c in staged.cells)
             + ")"
         )
+    if staged.shape == "wide" and not staged.rows_quarantined:
+        return f"{head}, {point}, '', '', s.reason, s.conflict_with from _staged s where false"
+    texts = "_rec" if staged.shape == "long" else "_text"  # a wide file's: read again
     return (
         f"{head}, {point}, coalesce(r.raw_ts, ''), {value}, s.reason, s.conflict_with "
-        "from _staged s join _rec r using (rec) where s.reason is not null order by s.line"
+        f"from _staged s join {texts} r using (rec) where s.reason is not null order by s.line"
     )
