@@ -20,7 +20,7 @@ def _staged(path: Path, site_path: Path, general: bool, monkeypatch: pytest.Monk
     site = load_site(site_path)
     with monkeypatch.context() as m:
         if general:
-            m.setattr(stage, "_clean_in_order", lambda *a: False)
+            m.setattr(stage, "_stage_in_order", lambda *a: None)
         with memory_connection() as con:
             st = stage.stage(con, source.inspect(path, None), site)
             records = con.execute(
@@ -42,57 +42,61 @@ AUTUMN = AUTUMN.assign(
 )
 
 
-@pytest.mark.parametrize(
-    "frame",
-    [
-        wide_frame(),
-        AUTUMN,
-        # offsets on every value, in ISO 8601
-        wide_frame().assign(
-            Time=pd.date_range("2024-06-03 04:00", periods=96, freq="15min", tz="UTC")
-            .tz_convert("-04:00")
-            .strftime("%Y-%m-%dT%H:%M:%S%z")
-        ),
-    ],
-    ids=["clean", "autumn repeated hour", "offsets"],
-)
+def _set(rows: list[int], column: str, text: str):
+    """The frame with `text` in `column` at `rows`."""
+    return lambda df: df.assign(**{column: df[column].where(~df.index.isin(rows), text)})
+
+
+def _blank_after(row: int):
+    """A line of empty cells after `row` (a blank record: not a record at all)."""
+    return lambda df: pd.concat(
+        [df.iloc[: row + 1], df.iloc[[0]].assign(**{c: "" for c in df}), df.iloc[row + 1 :]]
+    )
+
+
+SHORT = {
+    "clean": lambda df: df,
+    "autumn repeated hour": lambda df: AUTUMN,
+    "offsets": lambda df: df.assign(
+        Time=pd.date_range("2024-06-03 04:00", periods=96, freq="15min", tz="UTC")
+        .tz_convert("-04:00")
+        .strftime("%Y-%m-%dT%H:%M:%S%z")
+    ),
+    "garbage in a cell": _set([7], "OCC", "x"),
+    "out of range, twice in a row": _set([7, 8], "LOAD", "9e9"),
+    "the first and the last record bad": _set([0, 95], "ZN-T", "hot"),
+    "a record before the floor": _set([50], "Time", "01/01/1970 00:00"),
+    "a record outside the span": _set([95], "Time", "06/03/2025 00:00"),
+    "a blank line": _blank_after(10),
+    "a blank line before a bad record": lambda df: _blank_after(10)(_set([11], "OA-T", "?")(df)),
+}
+
+
+@pytest.mark.parametrize("change", SHORT.values(), ids=SHORT.keys())
 def test_the_short_path_stages_what_the_general_path_stages(
-    tmp_path: Path, frame: pd.DataFrame, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, change, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     site = wide_site(tmp_path)
+    frame = change(wide_frame())
     path = write_wide(tmp_path, frame)
     short = _staged(path, site, general=False, monkeypatch=monkeypatch)
     general = _staged(path, site, general=True, monkeypatch=monkeypatch)
     assert short[0] is True and general[0] is False
     assert short[1:] == general[1:]
-    assert short[2] == len(frame) and len(short[3]) == len(frame)
-    # next_ts is the next record's instant, the last record's NULL
+    assert short[2] == len(short[3]) > 0.9 * len(frame)
+    # next_ts is the next kept record's instant, the last one's NULL
     assert [r[4] for r in short[3][:-1]] == [r[3] for r in short[3][1:]]
     assert short[3][-1][4] is None
 
 
-def _swap(df: pd.DataFrame) -> pd.DataFrame:
-    return df.iloc[[0, 2, 1] + list(range(3, len(df)))]
+GENERAL = {
+    "two records out of time order": lambda df: df.iloc[[0, 2, 1] + list(range(3, len(df)))],
+    "an instant twice": lambda df: pd.concat([df.iloc[:5], df.iloc[4:]]),
+    "an empty cell": _set([7], "SOL", ""),
+}
 
 
-@pytest.mark.parametrize(
-    "change",
-    [
-        pytest.param(_swap, id="two records out of time order"),
-        pytest.param(lambda df: pd.concat([df.iloc[:5], df.iloc[4:]]), id="an instant twice"),
-        pytest.param(
-            lambda df: df.assign(SOL=df["SOL"].where(df.index != 7, "")), id="an empty cell"
-        ),
-        pytest.param(lambda df: df.assign(OCC=df["OCC"].where(df.index != 7, "x")), id="garbage"),
-        pytest.param(
-            lambda df: df.assign(LOAD=df["LOAD"].where(df.index != 7, "9e9")), id="out of range"
-        ),
-        pytest.param(
-            lambda df: df.assign(Time=df["Time"].where(df.index != 50, "01/01/1970 00:00")),
-            id="a record before the floor",
-        ),
-    ],
-)
+@pytest.mark.parametrize("change", GENERAL.values(), ids=GENERAL.keys())
 def test_any_other_file_takes_the_general_path(
     tmp_path: Path, change, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -100,21 +104,6 @@ def test_any_other_file_takes_the_general_path(
     path = write_wide(tmp_path, change(wide_frame()))
     in_order, *_ = _staged(path, site, general=False, monkeypatch=monkeypatch)
     assert in_order is False
-
-
-def test_a_record_outside_the_span_takes_the_general_path(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """A glitch a year after the bulk (after the floor, in time order): quarantined as
-    timestamp_outside_file_span, so not the short path."""
-    df = wide_frame()
-    late = df.iloc[[-1]].assign(Time="06/03/2025 00:00")
-    site = wide_site(tmp_path)
-    path = write_wide(tmp_path, pd.concat([df, late]))
-    in_order, rows_in, kept, _, quarantined = _staged(path, site, False, monkeypatch)
-    assert in_order is False
-    assert (rows_in, kept) == (len(df) + 1, len(df))
-    assert quarantined == [(len(df) + 2, "timestamp_outside_file_span")]
 
 
 def test_a_quarantined_record_keeps_its_texts_as_written(

@@ -72,7 +72,7 @@ class Staged:
     points_found: list[str]
     points_missing: list[str]  # mapped points this file has no column (or no record) for
     sparse: tuple[int, ...] = ()  # wide cells with their own next-reading column n{i}
-    in_order: bool = False  # _staged is _checked's records as they are (see _clean_in_order)
+    in_order: bool = False  # _staged is a view of _checked (see _stage_in_order)
 
     @property
     def rows_quarantined(self) -> int:
@@ -93,15 +93,14 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
     now = now if now is not None else dt.datetime.now(dt.UTC)
     checked = _checked_sql(con, src, site, cells, base, changes, now)
     if wide:
-        # nearly every export: every record kept, in strictly increasing time, every cell with
-        # a value. Then _checked need not be stored (a view over _read) and is _staged as it
-        # is, the next record being the next line.
+        # nearly every export: its kept records in strictly increasing time in file order,
+        # each with a value in every cell. Then _checked need not be stored (a view over
+        # _read) and _staged is _checked with its reasons, the next record being the next
+        # kept one in the file.
         con.execute(f"create or replace temp view _checked as {checked}")
-        if _clean_in_order(con, site, cells):
-            rows = int(con.execute("select count(*) from _checked").fetchone()[0])
-            con.execute(_staged_view_sql(cells))
-            found, missing = _points(con, site, cells, src)
-            return Staged(src, shape, tuple(cells), rows, rows, {}, found, missing, in_order=True)
+        counts = _stage_in_order(con, site, cells)
+        if counts is not None:
+            return _result(con, src, site, cells, counts, (), in_order=True)
         con.execute("drop view _checked")
     con.execute(f"create or replace temp table _checked as {checked}")
     in_order = False
@@ -115,62 +114,138 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
         con.execute(_duplicates_sql(cells, wide))
         con.execute(_next_sql("n", wide))  # the next kept record, now that repeats are settled
     counts = dict(con.execute("select reason, count(*) from _staged group by reason").fetchall())
-    rows_in = int(sum(counts.values()))
     kept = int(counts.pop(None, 0))
     sparse = _sparse_cells(con, cells, kept) if wide else ()
     for i in sparse:  # a cell some kept records leave empty: its own next reading
         con.execute(f"alter table _staged add column n{i} timestamptz")
         con.execute(_next_sql(f"n{i}", wide, f"s{i} is not null"))
-    if wide and kept < rows_in:
+    return _result(con, src, site, cells, {None: kept, **counts}, sparse)
+
+
+def _result(
+    con: Any,
+    src: Source,
+    site: SiteConfig,
+    cells: list[Cell],
+    counts: dict[str | None, int],
+    sparse: tuple[int, ...],
+    in_order: bool = False,
+) -> Staged:
+    """The Staged of a file whose _staged is built; `counts`: records per reason (None: kept)."""
+    reasons = {str(k): int(v) for k, v in counts.items() if k is not None}
+    rows_in = int(sum(counts.values()))
+    kept = int(counts.get(None, 0))
+    if site.trends.shape == "wide" and kept < rows_in:
         _create_texts(con, src, site, tuple(cells))
     found, missing = _points(con, site, cells, src)
     return Staged(
         src,
-        shape,
+        site.trends.shape,
         tuple(cells),
         rows_in,
         kept,
-        dict(sorted(counts.items(), key=lambda kv: -kv[1])),
+        dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
         found,
         missing,
         sparse,
+        in_order,
     )
 
 
-def _clean_in_order(con: Any, site: SiteConfig, cells: list[Cell]) -> bool:
-    """Every record of the wide file kept, each with a value in every cell, and their
-    instants strictly increasing in file order: then _staged_in_order_sql would keep every
-    record with the next line as its next record, and nothing would be settled or sparse.
-    With every record through the record checks (r0), the span is that of all of them, and
-    a record outside it or before the floor exists iff the first or the last one is."""
-    empty = " or ".join(["nothing"] + [f"s{c.i} is null" for c in cells])
-    clean = con.execute(  # one pass, on every thread
+def _stage_in_order(con: Any, site: SiteConfig, cells: list[Cell]) -> dict[str | None, int] | None:
+    """_staged as a view of _checked (a wide file's), where its kept records are in strictly
+    increasing time in file order and have a value in every cell: what _staged_in_order_sql
+    would store, without a sort or a window over the file, and `n` left to the reader
+    (records_sql: the next kept record, by _skip). The records per reason (None: kept), or
+    None where the file is not like that (then _staged is left undone)."""
+    empty = " or ".join(f"s{c.i} is null" for c in cells)
+    floor = site.trends.min_timestamp_utc.isoformat()
+    # one pass (on every thread): the span, and whether any record has a reason: one that
+    # the record gives (r0, or nothing read), or one of the span (then the first or the last
+    # of the others lies outside it) or of the floor
+    q1, q3, n, total, bad, sparse = con.execute(
         f"""
-        select bad = 0 and not ({_outside_span_sql("lo", "hi")}) and not ({_implausible_sql(site, "lo")})
-        from (select q[1] as q1, q[2] as q3, n, bad, lo, hi
-              from (select quantile_cont(ts_utc, [0.25, 0.75]) as q, count(*) as n,
-                           count(*) filter (where r0 is not null or {empty}) as bad,
-                           min(ts_utc) as lo, max(ts_utc) as hi
-                    from _checked))
+        select q[1], q[2], n, total,
+               bad > 0 or (n > {SPAN_MIN_RECORDS} and (lo < q[1] - {_reach_sql("q[1]", "q[2]")}
+                                                    or hi > q[2] + {_reach_sql("q[1]", "q[2]")}))
+                       or lo < timestamptz '{floor}',
+               sparse
+        from (select quantile_cont(ts_utc, [0.25, 0.75]) filter (where r0 is null) as q,
+                     count(*) filter (where r0 is null) as n, count(*) as total,
+                     min(ts_utc) filter (where r0 is null) as lo,
+                     max(ts_utc) filter (where r0 is null) as hi,
+                     count(*) filter (where r0 is not null or nothing) as bad,
+                     count(*) filter (where r0 is null and not nothing and ({empty})) as sparse
+              from _checked)
         """
+    ).fetchone()
+    if sparse:  # (or a record outside the span that has an empty cell: the same way)
+        return None
+    con.execute(
+        "create or replace temp table _span as "
+        "select ?::timestamptz as q1, ?::timestamptz as q3, ?::bigint as n",
+        [q1, q3, n],
+    )
+    con.execute(  # the quarantined records (few) and why
+        "create or replace temp table _bad as select rec, reason from ("
+        f"select rec, {_late_reasons_sql(site)} as reason from _checked, _span "
+        f"where {'true' if bad else 'false'}) where reason is not null"
+    )
+    counts: dict[str | None, int] = dict(
+        con.execute("select reason, count(*) from _bad group by reason").fetchall()
+    )
+    counts[None] = int(total) - sum(counts.values())
+    _create_skip(con)
+    keep = ", ".join(f"c.s{c.i}" for c in cells)
+    reason, join = ("b.reason", "left join _bad b using (rec)") if bad else ("null::varchar", "")
+    con.execute(
+        f"create or replace temp view _staged as select c.rec, c.line, c.ts_utc, {keep}, "
+        f"{reason} as reason, null::varchar as conflict_with, false as dup from _checked c {join}"
+    )
+    # in order: every timed record after the one before (a streaming window in file order, on
+    # one thread, but cheap), or else (a quarantined record out of order) each kept record
+    # before the next kept one (joins)
+    back = con.execute(
+        "select count(*) filter (where ts_utc <= prev) from ("
+        "select ts_utc, lag(ts_utc) over () as prev from _checked where ts_utc is not null)"
     ).fetchone()[0]
-    if not clean:
-        return False
-    back = con.execute(  # a streaming window in file order (one thread; only two columns)
-        "select count(*) filter (where ts_utc <= prev_ts or rec <= prev_rec) from ("
-        "select ts_utc, rec, lag(ts_utc) over () as prev_ts, lag(rec) over () as prev_rec "
-        "from _checked)"
-    ).fetchone()[0]
-    return not back
+    if back:
+        back = con.execute(
+            f"select count(*) from ({_with_next_sql()}) where next_ts <= ts_utc"
+        ).fetchone()[0]
+    if back:
+        con.execute("drop view _staged")
+        return None
+    return counts
 
 
-def _staged_view_sql(cells: list[Cell]) -> str:
-    """_staged of a file that _clean_in_order accepts, as a view of _checked: the columns
-    _staged_in_order_sql gives, with `n` left to the reader (records_sql: the next line)."""
-    keep = ", ".join(["rec", "line", "ts_utc"] + [f"s{c.i}" for c in cells])
+def _with_next_sql() -> str:
+    """SQL: _staged's kept records with next_ts, the next kept record's instant (the next line,
+    or the one after a run of quarantined or blank lines: _skip)."""
     return (
-        f"create or replace temp view _staged as select {keep}, null::varchar as reason, "
-        "null::varchar as conflict_with, false as dup from _checked"
+        "select s.*, x.ts_utc as next_ts from _staged as s left join _skip as k using (rec) "
+        "left join _staged as x on x.rec = coalesce(k.next_rec, s.rec + 1) "
+        "where s.reason is null"
+    )
+
+
+def _create_skip(con: Any) -> None:
+    """_skip: (rec, next_rec) for each kept record whose next line is not a kept record (a
+    quarantined or blank one): the kept record after that run of lines. Every other kept
+    record's next one is rec + 1."""
+    con.execute(
+        f"""
+        create or replace temp table _skip as
+        with gone as (
+            select rec from (select {_rec_sql(con, "_read")} as rec, blank from _read)
+            where blank
+            union all
+            select rec from _bad
+        )
+        select min(rec) - 1 as rec, max(rec) + 1 as next_rec
+        from (select rec, rec - row_number() over (order by rec) as run from gone)
+        group by run
+        """
     )
 
 
@@ -188,7 +263,18 @@ def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
 
 def drop(con: Any) -> None:
     """Drop the temp tables and views of `stage` (_staged and _checked are either)."""
-    for name in ("_staged", "_checked", "_rec", "_read", "_empty", "_text"):
+    for name in (
+        "_staged",
+        "_checked",
+        "_rec",
+        "_read",
+        "_empty",
+        "_text",
+        "_text_read",
+        "_span",
+        "_skip",
+        "_bad",
+    ):
         kind = con.execute(
             "select table_type from information_schema.tables where table_name = ?", [name]
         ).fetchone()
@@ -365,10 +451,9 @@ def _create_texts(con: Any, src: Source, site: SiteConfig, cells: tuple[Cell, ..
     texts = ", ".join([f"{raw} as raw_ts"] + [f"{_col(src, c.point)} as x{c.i}" for c in cells])
     con.execute(f"create or replace temp table _text_read as select {texts} from {_reader(src)}")
     con.execute(
-        "create or replace temp table _text as "
+        "create or replace temp view _text as "
         f"select {_rec_sql(con, '_text_read')} as rec, * from _text_read"
     )
-    con.execute("drop table _text_read")
 
 
 def _guess(con: Any, src: Source, site: SiteConfig) -> str | None:
@@ -630,21 +715,20 @@ def _record_reasons_sql(
 
 
 def _late_reasons_sql(site: SiteConfig) -> str:
-    """Reasons that need the whole file (its span) or come after every other check."""
+    """Reasons that need the whole file (its span: q1, q3, n of _span_sql) or come after every
+    other check."""
+    reach = _reach_sql("q1", "q3")
+    floor = site.trends.min_timestamp_utc.isoformat()
     return f"""coalesce(r0,
-        case when {_outside_span_sql("ts_utc", "ts_utc")} then 'timestamp_outside_file_span' end,
-        case when {_implausible_sql(site, "ts_utc")} then 'timestamp_implausible' end,
+        case when n > {SPAN_MIN_RECORDS} and (ts_utc < q1 - {reach} or ts_utc > q3 + {reach})
+             then 'timestamp_outside_file_span' end,
+        case when ts_utc < timestamptz '{floor}' then 'timestamp_implausible' end,
         case when nothing then 'missing_value' end)"""
 
 
-def _outside_span_sql(lo: str, hi: str) -> str:
-    """SQL: instants from `lo` to `hi` reach outside the span (q1, q3, n of _span_sql)."""
-    reach = f"((q3 - q1) * 2 + interval {SPAN_TOLERANCE_DAYS} day)"
-    return f"n > {SPAN_MIN_RECORDS} and ({lo} < q1 - {reach} or {hi} > q3 + {reach})"
-
-
-def _implausible_sql(site: SiteConfig, ts: str) -> str:
-    return f"{ts} < timestamptz '{site.trends.min_timestamp_utc.isoformat()}'"
+def _reach_sql(q1: str, q3: str) -> str:
+    """SQL: how far outside the quartiles of the file's instants a record may lie."""
+    return f"(({q3} - {q1}) * 2 + interval {SPAN_TOLERANCE_DAYS} day)"
 
 
 def _duplicates_sql(cells: list[Cell], wide: bool) -> str:
@@ -699,11 +783,8 @@ def records_sql(staged: Staged, site: str, seq: int) -> str | None:
         return None
     values = ", ".join(f"s.s{c.i} as {c.role}" for c in full)
     head = f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, s.line, s.ts_utc"
-    if staged.in_order:  # the next record is the next one read (a join runs on every thread)
-        return (
-            f"{head}, x.ts_utc as next_ts, {values} "
-            "from _staged as s left join _staged as x on x.rec = s.rec + 1"
-        )
+    if staged.in_order:  # the next kept record in the file (joins: on every thread)
+        return f"{head}, s.next_ts, {values} from ({_with_next_sql()}) as s"
     return f"{head}, s.n as next_ts, {values} from _staged as s where s.reason is null"
 
 
