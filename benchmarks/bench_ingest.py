@@ -1,6 +1,7 @@
 """Ingest speed and memory on two years of 1-minute data for one zone (1.05 M lines, 6 columns).
 
 Run: python benchmarks/bench_ingest.py [--days 730] [--keep] [--repeat 3] [--breakdown]
+                                        [--bad-lines K]
 Generates the export (naive local wall-clock time, so autumn's repeated hour is in it) under
 benchmarks/out/ (git-ignored), then in the same run times
   - DuckDB's bare read_csv of the file (best of 3), the reference;
@@ -10,7 +11,9 @@ benchmarks/out/ (git-ignored), then in the same run times
 and prints lines/s, the ratio to read_csv (target <= 10x, goal 5x), the peak memory (target
 <= 600 MB, goal 300 MB) and the accounting (rows in = kept + quarantined). `--breakdown` then
 ingests the file once more in this process and lists where the time goes: each SQL statement
-of 50 ms or more, and the Python around them.
+of 50 ms or more, and the Python around them. `--bad-lines K` garbles the last cell of K lines
+spread over the file (a real export's few bad readings: they are quarantined, and their raw
+text is read again from the file), and says how many were quarantined.
 """
 
 from __future__ import annotations
@@ -67,6 +70,16 @@ def generate(path: Path, days: int, seed: int = 0) -> int:
     )
     df.to_csv(path, index=False)
     return len(df) + 1
+
+
+def garble(path: Path, out: Path, k: int) -> None:
+    """A copy of `path` whose data lines i * n / k (i = 1..k) end in `oops` instead of a load."""
+    lines = path.read_bytes().split(b"\n")
+    n = len(lines) - 2  # the header, and the empty string after the last newline
+    for i in range(1, k + 1):
+        at = 1 + (i * n) // (k + 1)
+        lines[at] = lines[at].rsplit(b",", 1)[0] + b",oops"
+    out.write_bytes(b"\n".join(lines))
 
 
 def bare_read_csv(path: Path) -> float:
@@ -173,6 +186,9 @@ def main() -> None:
     ap.add_argument(
         "--breakdown", action="store_true", help="then list the time of each SQL statement"
     )
+    ap.add_argument(
+        "--bad-lines", type=int, default=0, metavar="K", help="garble K lines (quarantined)"
+    )
     args = ap.parse_args()
     OUT.mkdir(exist_ok=True)
     data = OUT / f"zone_1min_{args.days}d.csv"
@@ -180,9 +196,13 @@ def main() -> None:
         t0 = time.perf_counter()
         generate(data, args.days)
         print(f"generated {data} in {time.perf_counter() - t0:.1f} s")
+    clean = data
+    if args.bad_lines:
+        data = OUT / f"zone_1min_{args.days}d_{args.bad_lines}_bad.csv"
+        garble(clean, data, args.bad_lines)
     lines = sum(1 for _ in data.open("rb"))
     size_mb = data.stat().st_size / 2**20
-    reference = bare_read_csv(data)
+    reference = bare_read_csv(clean)  # (its auto-detected types refuse the garbled cells)
     # the ingest measured as the reference is: best of `--repeat` runs, each in a fresh state
     runs = []
     for _ in range(args.repeat):
@@ -216,8 +236,10 @@ def main() -> None:
     if args.breakdown:
         with tempfile.TemporaryDirectory() as tmp:
             breakdown(data, Path(tmp))
-    if not args.keep:
+    if args.bad_lines:
         data.unlink()
+    if not args.keep:
+        clean.unlink()
 
 
 if __name__ == "__main__":

@@ -106,31 +106,30 @@ def test_any_other_file_takes_the_general_path(
     assert in_order is False
 
 
+@pytest.mark.parametrize("out_of_range", [False, True])
 def test_a_quarantined_record_keeps_its_texts_as_written(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, out_of_range: bool
 ) -> None:
-    """The read keeps only the texts that do not parse; a quarantined record's raw timestamp
-    and cells are read again from the file, exactly as written (a number's own digits too)."""
+    """The read keeps the texts of the records where something does not parse; a quarantined
+    record whose every text parsed (out of range) has them read again from the file. Either
+    way the quarantine has its raw timestamp and cells exactly as written."""
     df = wide_frame()
-    df.loc[3, ["Time", "ZN-T", "OA-T"]] = [" 06/03/2024 00:45 ", "150.00", "+1e2"]  # too hot
     df.loc[9, ["SOL", "OCC"]] = ["sunny", ""]
     df.loc[11, "Time"] = "yesterday"
+    lines = [11, 13]
+    if out_of_range:
+        df.loc[3, ["Time", "ZN-T", "OA-T"]] = [" 06/03/2024 00:45 ", "150.00", "+1e2"]  # too hot
+        lines = [5, 11, 13]
     path = write_wide(tmp_path, df)
-    site = wide_site(tmp_path)
-    *_, quarantined = _staged(path, site, False, monkeypatch)
-    assert [line for line, _ in quarantined] == [5, 11, 13]
     with memory_connection() as con:
-        st = stage.stage(con, source.inspect(path, None), load_site(site))
+        st = stage.stage(con, source.inspect(path, None), load_site(wide_site(tmp_path)))
         rows = con.execute(
             f"select line, raw_timestamp, raw_value from ({stage.quarantine_sql(st, 'x', 'p')}) "
             "as q(a, b, c, line, d, raw_timestamp, raw_value, e, f) order by line"
         ).fetchall()
+    assert st.in_order and st.texts == ("_text" if out_of_range else "_rec")
 
     def cells(i: int) -> str:  # the mapped cells as the quarantine lists them
         return "; ".join(f"{c}={df.loc[i, c]}" for c in ["ZN-T", "OA-T", "SOL", "OCC", "LOAD"])
 
-    assert rows == [
-        (5, " 06/03/2024 00:45 ", cells(3)),
-        (11, df.loc[9, "Time"], cells(9)),
-        (13, "yesterday", cells(11)),
-    ]
+    assert rows == [(line, df.loc[line - 2, "Time"], cells(line - 2)) for line in lines]

@@ -73,6 +73,7 @@ class Staged:
     points_missing: list[str]  # mapped points this file has no column (or no record) for
     sparse: tuple[int, ...] = ()  # wide cells with their own next-reading column n{i}
     in_order: bool = False  # _staged is a view of _checked (see _stage_in_order)
+    texts: str = "_rec"  # where the quarantined records' raw texts are (_text: read again)
 
     @property
     def rows_quarantined(self) -> int:
@@ -135,8 +136,10 @@ def _result(
     reasons = {str(k): int(v) for k, v in counts.items() if k is not None}
     rows_in = int(sum(counts.values()))
     kept = int(counts.get(None, 0))
-    if site.trends.shape == "wide" and kept < rows_in:
+    texts = "_rec"
+    if site.trends.shape == "wide" and kept < rows_in and _texts_missing(con):
         _create_texts(con, src, site, tuple(cells))
+        texts = "_text"
     found, missing = _points(con, site, cells, src)
     return Staged(
         src,
@@ -149,6 +152,18 @@ def _result(
         missing,
         sparse,
         in_order,
+        texts,
+    )
+
+
+def _texts_missing(con: Any) -> bool:
+    """Whether a quarantined record's texts are not in _read (every cell and the timestamp
+    parsed: out of range, outside the span, a repeat, ...)."""
+    return bool(
+        con.execute(
+            "select count(*) from _staged s join _rec r using (rec) "
+            "where s.reason is not null and not r.texts"
+        ).fetchone()[0]
     )
 
 
@@ -399,30 +414,31 @@ def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> N
     blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
     # nearly every record starts with a visible character: only the others are looked at whole
     blank = f"case when ascii({raw}) > 32 then false else {blank} end"
-    # a wide file's texts only where they do not parse (all a record's checks need of them;
-    # storing every text costs more than the rest of the read): a quarantined record's are
-    # read again (_create_texts)
-    keep = "raw_ts, * exclude (raw_ts, tts, typed_ts)"
-    if t.shape == "wide":
-        xs = [f"x{c.i}" for c in cells]
-        keep = (
-            "case when naive is null and utc_off is null then raw_ts end as raw_ts, "
-            f"* exclude (raw_ts, tts, typed_ts, {', '.join(xs)}), "
-            + ", ".join(f"case when v{c.i} is null then x{c.i} end as x{c.i}" for c in cells)
-        )
     # read in parallel, in file order: a record's number is its row id (a row_number() window
     # would read the file on one thread); blank records are kept here and skipped by _rec
-    sql = f"""
-        create or replace temp table _read as
-        select {keep} from (
-            select raw_ts, {naive} as naive, {utc} as utc_off, *
-            from (
-                select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(texts)},
-                       {blank} as blank
-                from {_reader(src)}
-            )
+    read = f"""
+        select raw_ts, {naive} as naive, {utc} as utc_off, * exclude (raw_ts, tts, typed_ts)
+        from (
+            select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(texts)},
+                   {blank} as blank
+            from {_reader(src)}
         )
     """
+    if t.shape == "wide":
+        # a wide file's texts only in the records where something does not parse (`texts`):
+        # all the checks need of them, and the quarantine's text of most bad records; storing
+        # every text costs more than the rest of the read. Another quarantined record's are
+        # read again (_create_texts).
+        odd = " or ".join(
+            ["naive is null and utc_off is null"] + [f"v{c.i} is null" for c in cells]
+        )
+        xs = ", ".join(f"x{c.i}" for c in cells)
+        read = f"""
+            select case when texts then raw_ts end as raw_ts, * exclude (raw_ts, {xs}),
+                   {", ".join(f"case when texts then x{c.i} end as x{c.i}" for c in cells)}
+            from (select *, ({odd}) as texts from ({read}))
+        """
+    sql = f"create or replace temp table _read as {read}"
     try:
         con.execute(sql)
     except duckdb.Error as e:
@@ -831,10 +847,10 @@ def quarantine_sql(staged: Staged, site: str, source_path: str) -> str:
             + ", ".join(f"{sql_str(c.point + '=')} || coalesce(r.x{c.i}, '')" for c in staged.cells)
             + ")"
         )
-    if staged.shape == "wide" and not staged.rows_quarantined:
-        return f"{head}, {point}, '', '', s.reason, s.conflict_with from _staged s where false"
-    texts = "_rec" if staged.shape == "long" else "_text"  # a wide file's: read again
+    if not staged.rows_quarantined:
+        return f"{head}, '', '', '', s.reason, s.conflict_with from _staged s where false"
     return (
         f"{head}, {point}, coalesce(r.raw_ts, ''), {value}, s.reason, s.conflict_with "
-        f"from _staged s join {texts} r using (rec) where s.reason is not null order by s.line"
+        f"from _staged s join {staged.texts} r using (rec) where s.reason is not null "
+        "order by s.line"
     )
