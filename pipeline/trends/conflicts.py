@@ -97,7 +97,9 @@ def _losers(con: Any, policy: str) -> None:
         f"""
         create or replace temp table _losers as
         select b.seq, b.line, {reason} as reason,
-               string_agg(distinct fo.source_path || ' line ' || b.other_line, '; ') as conflict_with
+               -- in one order, whatever the order the join gives the pairs in
+               string_agg(distinct fo.source_path || ' line ' || b.other_line, '; '
+                          order by fo.source_path || ' line ' || b.other_line) as conflict_with
         from ({both}) b
         join raw_files f on f.ingest_seq = b.seq
         join raw_files fo on fo.ingest_seq = b.other_seq
