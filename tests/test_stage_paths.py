@@ -16,7 +16,8 @@ from tests.trend_files import wide_frame, wide_site, write_wide
 
 
 def _staged(path: Path, site_path: Path, general: bool, monkeypatch: pytest.MonkeyPatch):
-    """(in_order, rows_in, rows_kept, the raw_records rows, the quarantined lines)."""
+    """(in_order, rows_in, rows_kept, the raw_records rows, the quarantined lines, the
+    raw_long rows of the sparse cells)."""
     site = load_site(site_path)
     with monkeypatch.context() as m:
         if general:
@@ -30,7 +31,9 @@ def _staged(path: Path, site_path: Path, general: bool, monkeypatch: pytest.Monk
                 f"select line, reason from ({stage.quarantine_sql(st, 'x', str(path))}) "
                 "as q(a, b, c, line, d, e, f, reason, g) order by line"
             ).fetchall()
-    return st.in_order, st.rows_in, st.rows_kept, records, quarantined
+            long = stage.long_samples_sql(st, "x", 1)
+            samples = con.execute(f"{long} order by all").fetchall() if long else []
+    return st.in_order, st.rows_in, st.rows_kept, records, quarantined, samples
 
 
 # a day of 1-minute records across autumn's repeated hour (naive local time, in file order)
@@ -69,6 +72,13 @@ SHORT = {
     "a record outside the span": _set([95], "Time", "06/03/2025 00:00"),
     "a blank line": _blank_after(10),
     "a blank line before a bad record": lambda df: _blank_after(10)(_set([11], "OA-T", "?")(df)),
+    # a cell some records leave empty (multi-rate exports): that cell sample by sample
+    "an empty cell": _set([7], "SOL", ""),
+    "empty cells in a row, the last one's too": _set([7, 8, 95], "SOL", ""),
+    "an empty cell beside a bad record": lambda df: _set([20], "OCC", "")(
+        _set([21], "LOAD", "x")(df)
+    ),
+    "two rates": lambda df: df.assign(OCC=df["OCC"].where(df.index % 3 == 0, "")),
 }
 
 
@@ -84,6 +94,10 @@ def test_the_short_path_stages_what_the_general_path_stages(
     assert short[0] is True and general[0] is False
     assert short[1:] == general[1:]
     assert short[2] == len(short[3]) > 0.9 * len(frame)
+    # a sparse cell's samples: each with the instant of the next sample of its own
+    for role in {r[3] for r in short[5]}:
+        mine = [r for r in short[5] if r[3] == role]
+        assert [r[6] for r in mine[:-1]] == [r[4] for r in mine[1:]] and mine[-1][6] is None
     # next_ts is the next kept record's instant, the last one's NULL
     assert [r[4] for r in short[3][:-1]] == [r[3] for r in short[3][1:]]
     assert short[3][-1][4] is None
@@ -92,7 +106,6 @@ def test_the_short_path_stages_what_the_general_path_stages(
 GENERAL = {
     "two records out of time order": lambda df: df.iloc[[0, 2, 1] + list(range(3, len(df)))],
     "an instant twice": lambda df: pd.concat([df.iloc[:5], df.iloc[4:]]),
-    "an empty cell": _set([7], "SOL", ""),
 }
 
 

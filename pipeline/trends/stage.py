@@ -94,14 +94,13 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
     now = now if now is not None else dt.datetime.now(dt.UTC)
     checked = _checked_sql(con, src, site, cells, base, changes, now)
     if wide:
-        # nearly every export: its kept records in strictly increasing time in file order,
-        # each with a value in every cell. Then _checked need not be stored (a view over
-        # _read) and _staged is _checked with its reasons, the next record being the next
-        # kept one in the file.
+        # nearly every export: its kept records in strictly increasing time in file order.
+        # Then _checked need not be stored (a view over _read) and _staged is _checked with
+        # its reasons, the next record being the next kept one in the file.
         con.execute(f"create or replace temp view _checked as {checked}")
-        counts = _stage_in_order(con, site, cells)
-        if counts is not None:
-            return _result(con, src, site, cells, counts, (), in_order=True)
+        done = _stage_in_order(con, site, cells)
+        if done is not None:
+            return _result(con, src, site, cells, *done, in_order=True)
         con.execute("drop view _checked")
     con.execute(f"create or replace temp table _checked as {checked}")
     in_order = False
@@ -167,35 +166,35 @@ def _texts_missing(con: Any) -> bool:
     )
 
 
-def _stage_in_order(con: Any, site: SiteConfig, cells: list[Cell]) -> dict[str | None, int] | None:
+def _stage_in_order(
+    con: Any, site: SiteConfig, cells: list[Cell]
+) -> tuple[dict[str | None, int], tuple[int, ...]] | None:
     """_staged as a view of _checked (a wide file's), where its kept records are in strictly
-    increasing time in file order and have a value in every cell: what _staged_in_order_sql
-    would store, without a sort or a window over the file, and `n` left to the reader
-    (records_sql: the next kept record, by _skip). The records per reason (None: kept), or
-    None where the file is not like that (then _staged is left undone)."""
+    increasing time in file order: what _staged_in_order_sql would store, without a sort or a
+    window over the file, and the next kept record (`n`) left to the reader (records_sql and
+    long_samples_sql, by _skip). The records per reason (None: kept) and the sparse cells, or
+    None where the file is not in order (then _staged is left undone)."""
     empty = " or ".join(f"s{c.i} is null" for c in cells)
     floor = site.trends.min_timestamp_utc.isoformat()
-    # one pass (on every thread): the span, and whether any record has a reason: one that
-    # the record gives (r0, or nothing read), or one of the span (then the first or the last
-    # of the others lies outside it) or of the floor
-    q1, q3, n, total, bad, sparse = con.execute(
+    # one pass (on every thread): the span, whether any record has a reason (one that the
+    # record gives, r0 or nothing read; or one of the span, then the first or the last of the
+    # others lies outside it; or of the floor), and whether any cell may be sparse
+    q1, q3, n, total, bad, holes = con.execute(
         f"""
         select q[1], q[2], n, total,
                bad > 0 or (n > {SPAN_MIN_RECORDS} and (lo < q[1] - {_reach_sql("q[1]", "q[2]")}
                                                     or hi > q[2] + {_reach_sql("q[1]", "q[2]")}))
                        or lo < timestamptz '{floor}',
-               sparse
+               holes > 0
         from (select quantile_cont(ts_utc, [0.25, 0.75]) filter (where r0 is null) as q,
                      count(*) filter (where r0 is null) as n, count(*) as total,
                      min(ts_utc) filter (where r0 is null) as lo,
                      max(ts_utc) filter (where r0 is null) as hi,
                      count(*) filter (where r0 is not null or nothing) as bad,
-                     count(*) filter (where r0 is null and not nothing and ({empty})) as sparse
+                     count(*) filter (where r0 is null and not nothing and ({empty})) as holes
               from _checked)
         """
     ).fetchone()
-    if sparse:  # (or a record outside the span that has an empty cell: the same way)
-        return None
     con.execute(
         "create or replace temp table _span as "
         "select ?::timestamptz as q1, ?::timestamptz as q3, ?::bigint as n",
@@ -209,14 +208,16 @@ def _stage_in_order(con: Any, site: SiteConfig, cells: list[Cell]) -> dict[str |
     counts: dict[str | None, int] = dict(
         con.execute("select reason, count(*) from _bad group by reason").fetchall()
     )
-    counts[None] = int(total) - sum(counts.values())
-    _create_skip(con)
+    kept = int(total) - sum(counts.values())
+    counts[None] = kept
     keep = ", ".join(f"c.s{c.i}" for c in cells)
     reason, join = ("b.reason", "left join _bad b using (rec)") if bad else ("null::varchar", "")
     con.execute(
         f"create or replace temp view _staged as select c.rec, c.line, c.ts_utc, {keep}, "
         f"{reason} as reason, null::varchar as conflict_with, false as dup from _checked c {join}"
     )
+    sparse = _sparse_cells(con, cells, kept) if holes else ()
+    _create_skip(con, "_skip")
     # in order: every timed record after the one before (a streaming window in file order, on
     # one thread, but cheap), or else (a quarantined record out of order) each kept record
     # before the next kept one (joins)
@@ -226,36 +227,41 @@ def _stage_in_order(con: Any, site: SiteConfig, cells: list[Cell]) -> dict[str |
     ).fetchone()[0]
     if back:
         back = con.execute(
-            f"select count(*) from ({_with_next_sql()}) where next_ts <= ts_utc"
+            f"select count(*) from ({_with_next_sql('_skip')}) where next_ts <= ts_utc"
         ).fetchone()[0]
     if back:
         con.execute("drop view _staged")
         return None
-    return counts
+    for i in sparse:  # a cell some kept records leave empty: the next record that has one
+        _create_skip(
+            con, f"_skip{i}", f"select rec from _staged where reason is null and s{i} is null"
+        )
+    return counts, sparse
 
 
-def _with_next_sql() -> str:
-    """SQL: _staged's kept records with next_ts, the next kept record's instant (the next line,
-    or the one after a run of quarantined or blank lines: _skip)."""
+def _with_next_sql(skip: str, cell: int | None = None) -> str:
+    """SQL: _staged's kept records (with a value in `cell`) with next_ts, the instant of the
+    next such record: the next line, or the one after a run of other lines (`skip`)."""
+    where = "s.reason is null" + (f" and s.s{cell} is not null" if cell is not None else "")
     return (
-        "select s.*, x.ts_utc as next_ts from _staged as s left join _skip as k using (rec) "
-        "left join _staged as x on x.rec = coalesce(k.next_rec, s.rec + 1) "
-        "where s.reason is null"
+        f"select s.*, x.ts_utc as next_ts from _staged as s left join {skip} as k using (rec) "
+        f"left join _staged as x on x.rec = coalesce(k.next_rec, s.rec + 1) where {where}"
     )
 
 
-def _create_skip(con: Any) -> None:
-    """_skip: (rec, next_rec) for each kept record whose next line is not a kept record (a
-    quarantined or blank one): the kept record after that run of lines. Every other kept
-    record's next one is rec + 1."""
+def _create_skip(con: Any, table: str, more_gone: str | None = None) -> None:
+    """`table`: (rec, next_rec) for each kept record whose next line is gone (blank, or
+    quarantined, or one of `more_gone`, SQL giving recs): the line after that run of gone
+    lines. Every other kept record's next is rec + 1."""
+    more = f" union all {more_gone}" if more_gone else ""
     con.execute(
         f"""
-        create or replace temp table _skip as
+        create or replace temp table {table} as
         with gone as (
             select rec from (select {_rec_sql(con, "_read")} as rec, blank from _read)
             where blank
             union all
-            select rec from _bad
+            select rec from _bad{more}
         )
         select min(rec) - 1 as rec, max(rec) + 1 as next_rec
         from (select rec, rec - row_number() over (order by rec) as run from gone)
@@ -276,25 +282,18 @@ def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
     return tuple(c.i for c, n in zip(cells, counts, strict=True) if int(n) < kept)
 
 
+TEMP = ("_staged", "_checked", "_rec", "_read", "_empty", "_text", "_text_read", "_span", "_bad")
+
+
 def drop(con: Any) -> None:
-    """Drop the temp tables and views of `stage` (_staged and _checked are either)."""
-    for name in (
-        "_staged",
-        "_checked",
-        "_rec",
-        "_read",
-        "_empty",
-        "_text",
-        "_text_read",
-        "_span",
-        "_skip",
-        "_bad",
-    ):
-        kind = con.execute(
-            "select table_type from information_schema.tables where table_name = ?", [name]
-        ).fetchone()
-        if kind:
-            con.execute(f"drop {'view' if kind[0] == 'VIEW' else 'table'} {name}")
+    """Drop the temp tables and views of `stage` (_staged and _checked are either; _skip and
+    _skip{i} for each sparse cell)."""
+    names = ", ".join(sql_str(n) for n in TEMP)
+    for name, kind in con.execute(
+        "select table_name, table_type from information_schema.tables "
+        f"where table_name in ({names}) or regexp_full_match(table_name, '_skip[0-9]*')"
+    ).fetchall():
+        con.execute(f"drop {'view' if kind == 'VIEW' else 'table'} {name}")
 
 
 # ---- what is read ---------------------------------------------------------------------------
@@ -800,7 +799,7 @@ def records_sql(staged: Staged, site: str, seq: int) -> str | None:
     values = ", ".join(f"s.s{c.i} as {c.role}" for c in full)
     head = f"select {sql_str(site)} as site, {seq}::bigint as ingest_seq, s.line, s.ts_utc"
     if staged.in_order:  # the next kept record in the file (joins: on every thread)
-        return f"{head}, s.next_ts, {values} from ({_with_next_sql()}) as s"
+        return f"{head}, s.next_ts, {values} from ({_with_next_sql('_skip')}) as s"
     return f"{head}, s.n as next_ts, {values} from _staged as s where s.reason is null"
 
 
@@ -811,14 +810,19 @@ def long_samples_sql(staged: Staged, site: str, seq: int) -> str | None:
     if staged.shape == "long":
         return f"{head}, role, ts_utc, s0, n from _staged where reason is null and s0 is not null"
     sparse = [c for c in staged.cells if c.i in staged.sparse]
-    return (
-        " union all ".join(
+    if staged.in_order:  # the next kept record with a value in the cell (_skip{i})
+        parts = [
+            f"{head}, {sql_str(c.role)}, ts_utc, s{c.i}, next_ts "
+            f"from ({_with_next_sql(f'_skip{c.i}', c.i)})"
+            for c in sparse
+        ]
+    else:
+        parts = [
             f"{head}, {sql_str(c.role)}, ts_utc, s{c.i}, n{c.i} "
             f"from _staged where reason is null and s{c.i} is not null"
             for c in sparse
-        )
-        or None
-    )
+        ]
+    return " union all ".join(parts) or None
 
 
 def samples_with_points_sql(staged: Staged) -> str:
