@@ -1,13 +1,15 @@
 """Stage one raw export in DuckDB: read, parse and validate every record in SQL.
 
 Temp tables (or views), one row per record (a line of the file, a row of a parquet):
-  _rec      what was read: the raw text of the timestamp and of each mapped cell, and their
-            parsed values (the timestamp as naive local time or as an instant with an offset,
-            each cell as a number)
+  _rec      what was read: the timestamp as naive local time or as an instant with an
+            offset, each cell as a number, and the raw text of the timestamp and of each
+            mapped cell (a wide file's only in the records where something does not parse:
+            the others' are read again for the quarantine where needed, _text)
   _checked  the record on its own: line, UTC instant, SI values, the first reason it gives
   _staged   what it means: _checked with the reason it is quarantined (NULL: kept), the next
-            record in time and whether another shares its instant. For a clean wide file in
-            time order (nearly every export) both are views over _rec: nothing to settle.
+            record in time and whether another shares its instant. For a wide file whose
+            kept records are in time order (nearly every export) both are views over _read
+            and the next record is found by joins (_stage_in_order): no sort, no window.
 `records_sql`, `long_samples_sql` and `quarantine_sql` select from them what goes to raw_trends
 (raw_records, raw_long) and quarantine.
 
@@ -71,7 +73,7 @@ class Staged:
     reasons: dict[str, int]
     points_found: list[str]
     points_missing: list[str]  # mapped points this file has no column (or no record) for
-    sparse: tuple[int, ...] = ()  # wide cells with their own next-reading column n{i}
+    sparse: tuple[int, ...] = ()  # wide cells with a next reading of their own (n{i}, _skip{i})
     in_order: bool = False  # _staged is a view of _checked (see _stage_in_order)
     texts: str = "_rec"  # where the quarantined records' raw texts are (_text: read again)
 
@@ -103,12 +105,7 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
             return _result(con, src, site, cells, *done, in_order=True)
         con.execute("drop view _checked")
     con.execute(f"create or replace temp table _checked as {checked}")
-    in_order = False
-    if wide:  # a file in time order: no sort of its records
-        con.execute(_staged_in_order_sql(site, cells))
-        in_order = not con.execute("select count(*) from _staged where not in_order").fetchone()[0]
-    if not in_order:
-        con.execute(_staged_sql(site, cells, wide))
+    con.execute(_staged_sql(site, cells, wide))
     con.execute("drop table _checked")  # all it holds is in _staged now (memory)
     if con.execute("select count(*) from _staged where dup").fetchone()[0]:
         con.execute(_duplicates_sql(cells, wide))
@@ -170,7 +167,7 @@ def _stage_in_order(
     con: Any, site: SiteConfig, cells: list[Cell]
 ) -> tuple[dict[str | None, int], tuple[int, ...]] | None:
     """_staged as a view of _checked (a wide file's), where its kept records are in strictly
-    increasing time in file order: what _staged_in_order_sql would store, without a sort or a
+    increasing time in file order: what _staged_sql would store, without a sort or a
     window over the file, and the next kept record (`n`) left to the reader (records_sql and
     long_samples_sql, by _skip). The records per reason (None: kept) and the sparse cells, or
     None where the file is not in order (then _staged is left undone)."""
@@ -624,35 +621,6 @@ def _staged_sql(site: SiteConfig, cells: list[Cell], wide: bool) -> str:
                    as dup
         from c
         window w as (partition by {by}reason is null order by ts_utc, rec)
-    """
-
-
-def _staged_in_order_sql(site: SiteConfig, cells: list[Cell]) -> str:
-    """_staged of a wide file, as _staged_sql gives it, where every record is kept and the
-    records are in strictly increasing time in file order (nearly every export): then the
-    next record in time is the next in the file (a streaming window, no sort) and no two share
-    an instant. `in_order` says whether that held for each record: if not for all, _staged_sql
-    builds the table again."""
-    keep = ["rec", "line", "ts_utc"] + [f"s{c.i}" for c in cells]
-    cols = ", ".join(keep)
-    return f"""
-        create or replace temp table _staged as
-        with span as ({_span_sql()}),
-        c as (
-            select {", ".join("c." + k for k in keep)}, {_late_reasons_sql(site)} as reason
-            from _checked c, span
-        )
-        select {cols}, reason, null::varchar as conflict_with,
-               case when reason is null then n end as n,
-               -- as _staged_sql's window: NULL (not false) beside the file's first and last
-               case when prev_rec is not null and n is not null then false end as dup,
-               coalesce(rec > prev_rec, true)
-                   and reason is null and coalesce(n > ts_utc and next_kept, true) as in_order
-        from (
-            select *, lead(ts_utc) over () as n, lag(rec) over () as prev_rec,
-                   lead(reason is null) over () as next_kept
-            from c
-        )
     """
 
 
