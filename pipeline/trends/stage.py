@@ -1,10 +1,8 @@
 """Stage one raw export in DuckDB: read, parse and validate every record in SQL.
 
 Temp tables (or views), one row per record (a line of the file, a row of a parquet):
-  _rec      what was read: the timestamp as naive local time or as an instant with an
-            offset, each cell as a number, and the raw text of the timestamp and of each
-            mapped cell (a wide file's only in the records where something does not parse:
-            the others' are read again for the quarantine where needed, _text)
+  _rec      what was read (pipeline/trends/stage_read.py): the parsed timestamp and cells,
+            and the raw texts
   _checked  the record on its own: line, UTC instant, SI values, the first reason it gives
   _staged   what it means: _checked with the reason it is quarantined (NULL: kept), the next
             record in time and whether another shares its instant. For a wide file whose
@@ -23,18 +21,22 @@ the records left.
 from __future__ import annotations
 
 import datetime as dt
-import functools
-import re
 from dataclasses import dataclass
 from typing import Any
-
-import duckdb
 
 from pipeline.site.config import SiteConfig
 from pipeline.site.units import si_sql
 from pipeline.trends import timestamps as tsql
-from pipeline.trends.errors import TrendFileError
 from pipeline.trends.source import Source
+from pipeline.trends.stage_read import (
+    Cell,
+    cells_of,
+    create_rec,
+    create_texts,
+    points_found,
+    rec_sql,
+    require_timestamps,
+)
 from pipeline.trends.timestamps import sql_str
 
 # a sample this far past "now" is a clock error, not a reading
@@ -45,22 +47,6 @@ SPAN_TOLERANCE_DAYS = 2
 SPAN_MIN_RECORDS = 20
 # repeated local times (autumn) as at most this many runs of records: ranges, not a join
 MAX_RUNS = 64
-
-
-def ident(name: str) -> str:
-    return '"' + name.replace('"', '""') + '"'
-
-
-@dataclass(frozen=True)
-class Cell:
-    """A mapped point as staged: `x{i}` its raw text in _rec, `s{i}` its SI value in _staged."""
-
-    i: int
-    point: str
-    role: str
-    unit: str
-    lo: float
-    hi: float
 
 
 @dataclass(frozen=True)
@@ -86,9 +72,9 @@ def stage(con: Any, src: Source, site: SiteConfig, now: dt.datetime | None = Non
     """Read and validate `src` into _rec and _staged (temp tables of `con`)."""
     shape = site.trends.shape
     wide = shape == "wide"
-    cells = _cells(src, site)
-    _create_rec(con, src, site, cells)
-    _require_timestamps(con, src, site)
+    cells = cells_of(src, site)
+    create_rec(con, src, site, cells)
+    require_timestamps(con, src, site)
     years = [
         int(r[0]) for r in con.execute("select distinct year(naive) from _rec").fetchall() if r[0]
     ]
@@ -134,9 +120,9 @@ def _result(
     kept = int(counts.get(None, 0))
     texts = "_rec"
     if site.trends.shape == "wide" and kept < rows_in and _texts_missing(con):
-        _create_texts(con, src, site, tuple(cells))
+        create_texts(con, src, site, tuple(cells))
         texts = "_text"
-    found, missing = _points(con, site, cells, src)
+    found, missing = points_found(con, site, cells, src)
     return Staged(
         src,
         site.trends.shape,
@@ -255,7 +241,7 @@ def _create_skip(con: Any, table: str, more_gone: str | None = None) -> None:
         f"""
         create or replace temp table {table} as
         with gone as (
-            select rec from (select {_rec_sql(con, "_read")} as rec, blank from _read)
+            select rec from (select {rec_sql(con, "_read")} as rec, blank from _read)
             where blank
             union all
             select rec from _bad{more}
@@ -291,248 +277,6 @@ def drop(con: Any) -> None:
         f"where table_name in ({names}) or regexp_full_match(table_name, '_skip[0-9]*')"
     ).fetchall():
         con.execute(f"drop {'view' if kind == 'VIEW' else 'table'} {name}")
-
-
-# ---- what is read ---------------------------------------------------------------------------
-
-
-def _cells(src: Source, site: SiteConfig) -> list[Cell]:
-    """Wide: one cell per mapped column present in the file. Long: one cell per mapped point
-    (the record's point decides which applies)."""
-    specs = [(role, spec) for role, spec in site.points.items()]
-    if site.trends.shape == "wide":
-        columns = _columns(src, site)
-        at = {c: i for i, c in enumerate(columns)}
-        specs = sorted((rs for rs in specs if rs[1].column in at), key=lambda rs: at[rs[1].column])
-    return [
-        Cell(i, spec.column, role, spec.unit, *site.plausible_range(role))
-        for i, (role, spec) in enumerate(specs)
-    ]
-
-
-def _columns(src: Source, site: SiteConfig) -> list[str]:
-    if src.kind == "csv":
-        return src.header
-    return [r[0] for r in _describe(src)]
-
-
-def _describe(src: Source) -> list[tuple[str, str]]:
-    """(name, type) of a parquet file's columns."""
-    return list(_parquet_schema(str(src.path), src.sha256))
-
-
-@functools.lru_cache(maxsize=8)
-def _parquet_schema(path: str, sha256: str) -> tuple[tuple[str, str], ...]:
-    """Cached by content: the reader asks for the schema several times per file."""
-    try:
-        with duckdb.connect() as con:
-            rows = con.execute(f"describe select * from read_parquet({sql_str(path)})").fetchall()
-    except duckdb.Error as e:
-        raise TrendFileError(path, None, f"not a readable parquet file ({_first(e)})") from e
-    return tuple((str(r[0]), str(r[1])) for r in rows)
-
-
-def _first(e: BaseException) -> str:
-    return (str(e).splitlines() or [type(e).__name__])[0]
-
-
-def _reader(src: Source) -> str:
-    """The table function that reads the file; CSV columns are named c0, c1, ... by position."""
-    path = sql_str(str(src.path))
-    if src.kind == "parquet":
-        return f"read_parquet({path})"
-    cols = ", ".join(f"'c{i}': 'VARCHAR'" for i in range(len(src.header)))
-    return (
-        f"read_csv({path}, header = false, skip = 1, delim = {sql_str(src.delimiter)}, "
-        "quote = '\"', escape = '\"', null_padding = true, auto_detect = false, "
-        f"columns = {{{cols}}})"
-    )
-
-
-def _col(src: Source, name: str) -> str:
-    """SQL for a column of the file by its header name, as text."""
-    if src.kind == "csv":
-        return f"c{src.header.index(name)}"
-    return f"cast({ident(name)} as varchar)"
-
-
-def _require_columns(src: Source, site: SiteConfig, needed: list[str], what: str) -> None:
-    columns = _columns(src, site)
-    missing = [c for c in needed if c not in columns]
-    if missing:
-        found = ", ".join(repr(c) for c in columns[:8])
-        hint = " — only one column was found: is the delimiter right?" if len(columns) == 1 else ""
-        raise TrendFileError(
-            src.path,
-            1,
-            f"missing {what} column(s) {', '.join(map(repr, missing))}; found {found}{hint}",
-        )
-
-
-def _time_sql(src: Source, site: SiteConfig, guessed: str | None) -> tuple[str, str, str, str]:
-    """(raw text, typed column for the inner select, naive local, UTC instant) of the time
-    column; typed parquet columns are taken as they are."""
-    name = site.trends.time_column
-    raw = _col(src, name)
-    if src.kind == "parquet":
-        kind = dict(_describe(src))[name].upper()
-        if "WITH TIME ZONE" in kind or kind.startswith("TIMESTAMPTZ"):
-            typed = f"cast({ident(name)} as timestamptz) as typed_ts"
-            return raw, typed, "null::timestamp", "typed_ts"
-        if kind.startswith(("TIMESTAMP", "DATE")):
-            typed = f"cast({ident(name)} as timestamp) as typed_ts"
-            return raw, typed, "typed_ts", "null::timestamptz"
-    naive, utc = tsql.parse_sql("tts", site.trends.time_format, guessed)
-    return raw, "null as typed_ts", naive, utc
-
-
-def _create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> None:
-    t = site.trends
-    if t.shape == "wide":
-        _require_columns(src, site, [t.time_column], "time")
-        if not cells:
-            want = ", ".join(repr(s.column) for s in site.points.values())
-            raise TrendFileError(
-                src.path,
-                1,
-                f"none of site {site.site.name!r}'s point columns ({want}) are in this file — "
-                "a file of another site, or the wrong site file?",
-            )
-        texts = [f"{_col(src, c.point)} as x{c.i}" for c in cells]
-        # the number each cell holds, cast once, here (the read runs on every thread)
-        texts += [f"try_cast({_col(src, c.point)} as double) as v{c.i}" for c in cells]
-    else:
-        _require_columns(src, site, [t.time_column, t.point_column, t.value_column], "long-format")
-        texts = [f"trim({_col(src, t.point_column)}) as point", f"{_col(src, t.value_column)} as x"]
-        texts += [f"try_cast({_col(src, t.value_column)} as double) as v"]
-    raw, typed, naive, utc = _time_sql(src, site, _guess(con, src, site))
-    every = [raw] + [_col(src, c) for c in _columns(src, site) if _col(src, c) != raw]
-    blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
-    # nearly every record starts with a visible character: only the others are looked at whole
-    blank = f"case when ascii({raw}) > 32 then false else {blank} end"
-    # read in parallel, in file order: a record's number is its row id (a row_number() window
-    # would read the file on one thread); blank records are kept here and skipped by _rec
-    read = f"""
-        select raw_ts, {naive} as naive, {utc} as utc_off, * exclude (raw_ts, tts, typed_ts)
-        from (
-            select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(texts)},
-                   {blank} as blank
-            from {_reader(src)}
-        )
-    """
-    if t.shape == "wide":
-        # a wide file's texts only in the records where something does not parse (`texts`):
-        # all the checks need of them, and the quarantine's text of most bad records; storing
-        # every text costs more than the rest of the read. Another quarantined record's are
-        # read again (_create_texts).
-        odd = " or ".join(
-            ["naive is null and utc_off is null"] + [f"v{c.i} is null" for c in cells]
-        )
-        xs = ", ".join(f"x{c.i}" for c in cells)
-        read = f"""
-            select case when texts then raw_ts end as raw_ts, * exclude (raw_ts, {xs}),
-                   {", ".join(f"case when texts then x{c.i} end as x{c.i}" for c in cells)}
-            from (select *, ({odd}) as texts from ({read}))
-        """
-    sql = f"create or replace temp table _read as {read}"
-    try:
-        con.execute(sql)
-    except duckdb.Error as e:
-        raise _read_error(src, e) from e
-    con.execute(
-        "create or replace temp view _rec as select * exclude (blank) "
-        f"from (select {_rec_sql(con, '_read')} as rec, * from _read) where not blank"
-    )
-    if src.empty_lines:
-        _create_empty_lines(con, src.empty_lines)
-
-
-def _rec_sql(con: Any, table: str) -> str:
-    """SQL: a record's number (1, 2, ...) in a table the file was read into, in file order."""
-    # row ids count from an offset inside a transaction, and are consecutive in file order
-    first, last, n = con.execute(f"select min(rowid), max(rowid), count(*) from {table}").fetchone()
-    if n and last - first + 1 == n:
-        return f"rowid + {1 - int(first)}"
-    return "row_number() over (order by rowid)"
-
-
-def _create_texts(con: Any, src: Source, site: SiteConfig, cells: tuple[Cell, ...]) -> None:
-    """_text: every record's texts (rec, raw_ts, x{i}) as _read would hold them all: the file
-    read again, for the raw text of its quarantined records."""
-    raw = _col(src, site.trends.time_column)
-    texts = ", ".join([f"{raw} as raw_ts"] + [f"{_col(src, c.point)} as x{c.i}" for c in cells])
-    con.execute(f"create or replace temp table _text_read as select {texts} from {_reader(src)}")
-    con.execute(
-        "create or replace temp view _text as "
-        f"select {_rec_sql(con, '_text_read')} as rec, * from _text_read"
-    )
-
-
-def _guess(con: Any, src: Source, site: SiteConfig) -> str | None:
-    """Without a declared time format: the format of the first non-ISO values, if any."""
-    if site.trends.time_format:
-        return None
-    try:
-        rows = con.execute(
-            f"select {_col(src, site.trends.time_column)} from {_reader(src)} limit 200"
-        ).fetchall()
-    except duckdb.Error as e:
-        raise _read_error(src, e) from e
-    return tsql.guess_format(str(r[0]) for r in rows if r[0] is not None)
-
-
-def _read_error(src: Source, e: duckdb.Error) -> TrendFileError:
-    text = str(e)
-    m = re.search(r"Line: (\d+)", text)
-    line = int(m.group(1)) if m else None
-    if "unicode" in text.lower() or "utf-8" in text.lower():
-        return TrendFileError(src.path, line, "not UTF-8 text (expected a CSV export)")
-    detail = next((ln.strip() for ln in text.splitlines()[1:] if "Expected" in ln), _first(e))
-    return TrendFileError(src.path, line, f"malformed CSV: {detail}")
-
-
-def _create_empty_lines(con: Any, empty: list[int]) -> None:
-    """DuckDB skips empty lines: for each, how many records precede it, so that a record's
-    line is rec + 1 (header) + the empty lines before it."""
-    # consecutive empty lines share `records_before`: keep the count after the last of them
-    rows = list({line - 2 - j: j + 1 for j, line in enumerate(empty)}.items())
-    con.execute("create or replace temp table _empty (records_before bigint, n bigint)")
-    con.executemany("insert into _empty values (?, ?)", rows)
-
-
-def _require_timestamps(con: Any, src: Source, site: SiteConfig) -> None:
-    """A file none of whose timestamps reads is unreadable, not a file of quarantined lines."""
-    parsed, total = con.execute(
-        "select count(*) filter (where naive is not null or utc_off is not null), count(*) "
-        "from _rec"
-    ).fetchone()
-    if total and not parsed:
-        first = con.execute("select raw_ts from _rec order by rec limit 1").fetchone()[0]
-        fmt = site.trends.time_format
-        want = f"format {fmt!r}" if fmt else "ISO 8601 or one consistent date-time format"
-        raise TrendFileError(
-            src.path,
-            2 if src.kind == "csv" else 1,
-            f"no value of time column {site.trends.time_column!r} is a timestamp "
-            f"(first: {first!r}; expected {want})",
-        )
-
-
-def _points(
-    con: Any, site: SiteConfig, cells: list[Cell], src: Source
-) -> tuple[list[str], list[str]]:
-    mapped = [s.column for s in site.points.values()]
-    if site.trends.shape == "wide":
-        found = sorted(c.point for c in cells)
-    else:
-        found = sorted(
-            str(r[0])
-            for r in con.execute(
-                "select distinct point from _rec where point is not null"
-            ).fetchall()
-            if r[0] in mapped
-        )
-    return found, [p for p in mapped if p not in found]
 
 
 # ---- what it means ---------------------------------------------------------------------------
