@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from stable_baselines3 import SAC
 
@@ -81,6 +81,9 @@ def test_cold_zone_is_heated() -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(10, 35), st.floats(-10, 40), st.floats(0, 23.99))
+@example(19.0, 0.0, 4.0)  # the pre-start's edge: the hour read back to the second, not 3.9999999
+@example(22.0, 10.0, 6.0)  # occupancy's start
+@example(22.0, 10.0, 18.0)  # and end
 def test_prior_actions_are_valid_and_read_the_observation_back(zone_c, out_c, hour) -> None:
     obs = agent_io.observation(zone_c, out_c, 300.0, 2.0, hour, np.zeros(3), COMFORT)
     a = prior_action(obs, COMFORT, LIM)

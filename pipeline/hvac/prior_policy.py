@@ -50,9 +50,12 @@ class PriorSettings:
 
 
 def _hour(obs: np.ndarray) -> np.ndarray:
+    """The local hour the observation's time of day encodes, to the nearest second: its sine
+    and cosine (float32 in the agent) give it back within milliseconds, and unsnapped an hour
+    on a schedule's edge (06:00) would fall on either side of it by that rounding."""
     i = agent_io.OBS_NAMES.index("tod_sin")
     angle = np.arctan2(obs[:, i], obs[:, i + 1])
-    return np.mod(angle * 24.0 / (2.0 * np.pi), 24.0)
+    return np.mod(np.round(angle * 24.0 * 3600.0 / (2.0 * np.pi)) / 3600.0, 24.0)
 
 
 def prior_setpoints(
