@@ -3,13 +3,21 @@ whole run must leave the working tree as it found it (nothing a run produces lan
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from pipeline import paths
+
+# property tests draw the same examples on every run and machine (a run that fails elsewhere
+# fails here too); HYPOTHESIS_PROFILE=explore draws new ones, to look for more
+settings.register_profile("repeatable", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 LINK_CSV = paths.shared_data_dir() / "link_office_2021" / "link_office_2021.csv"
 SITES = paths.PROJECT_ROOT / "sites"
