@@ -119,7 +119,7 @@ def _result(
     rows_in = int(sum(counts.values()))
     kept = int(counts.get(None, 0))
     texts = "_rec"
-    if site.trends.shape == "wide" and kept < rows_in and _texts_missing(con):
+    if site.trends.shape == "wide" and kept < rows_in and _texts_missing(con, in_order):
         create_texts(con, src, site, tuple(cells))
         texts = "_text"
     found, missing = points_found(con, site, cells, src)
@@ -138,14 +138,12 @@ def _result(
     )
 
 
-def _texts_missing(con: Any) -> bool:
+def _texts_missing(con: Any, in_order: bool) -> bool:
     """Whether a quarantined record's texts are not in _read (every cell and the timestamp
     parsed: out of range, outside the span, a repeat, ...)."""
+    bad = "select rec from _bad" if in_order else "select rec from _staged where reason is not null"
     return bool(
-        con.execute(
-            "select count(*) from _staged s join _rec r using (rec) "
-            "where s.reason is not null and not r.texts"
-        ).fetchone()[0]
+        con.execute(f"select count(*) from _rec where not texts and rec in ({bad})").fetchone()[0]
     )
 
 
@@ -223,12 +221,14 @@ def _stage_in_order(
 
 
 def _with_next_sql(skip: str, cell: int | None = None) -> str:
-    """SQL: _staged's kept records (with a value in `cell`) with next_ts, the instant of the
-    next such record: the next line, or the one after a run of other lines (`skip`)."""
-    where = "s.reason is null" + (f" and s.s{cell} is not null" if cell is not None else "")
+    """SQL: the kept records (with a value in `cell`) of a file _stage_in_order staged, with
+    next_ts, the instant of the next such record: the next line, or the one after a run of
+    other lines (`skip`). From _checked itself: what is not quarantined (_bad) is kept."""
+    where = f"where s.s{cell} is not null" if cell is not None else ""
     return (
-        f"select s.*, x.ts_utc as next_ts from _staged as s left join {skip} as k using (rec) "
-        f"left join _staged as x on x.rec = coalesce(k.next_rec, s.rec + 1) where {where}"
+        f"select s.*, x.ts_utc as next_ts from _checked as s anti join _bad using (rec) "
+        f"left join {skip} as k using (rec) "
+        f"left join _checked as x on x.rec = coalesce(k.next_rec, s.rec + 1) {where}"
     )
 
 
