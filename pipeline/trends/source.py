@@ -18,7 +18,7 @@ from pipeline.trends.errors import TrendFileError
 BLOCK = 1 << 20
 HEAD_BYTES = 1 << 16  # enough for the header and the lines the delimiter is sniffed from
 _EMPTY_LINE = re.compile(rb"\n(?=\r?\n)")  # a newline followed by an empty line
-_ANY_EMPTY_LINE = re.compile(rb"\n\r?\n")  # one pass over a block (two `in` tests: two)
+_ANY_EMPTY_LINE = re.compile(rb"\n\r?\n")  # whether a block has one: one pass over it
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,7 @@ def _empty_line_numbers(path: Path) -> list[int]:
     with path.open("rb") as f:
         for block in iter(lambda: f.read(BLOCK), b""):
             window = carry + block  # the carry lets an empty line straddle two blocks
-            if b"\n\n" in window or b"\n\r\n" in window:
+            if _ANY_EMPTY_LINE.search(window):
                 empty += _empty_lines(window, len(carry), newlines)
             newlines += window.count(b"\n") - window[-2:].count(b"\n")
             carry = window[-2:]

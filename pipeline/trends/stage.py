@@ -34,7 +34,6 @@ from pipeline.trends.stage_read import (
     create_rec,
     create_texts,
     points_found,
-    rec_sql,
     require_timestamps,
 )
 from pipeline.trends.timestamps import sql_str
@@ -241,8 +240,7 @@ def _create_skip(con: Any, table: str, more_gone: str | None = None) -> None:
         f"""
         create or replace temp table {table} as
         with gone as (
-            select rec from (select {rec_sql(con, "_read")} as rec, blank from _read)
-            where blank
+            select rec from _numbered where blank
             union all
             select rec from _bad{more}
         )
@@ -265,7 +263,18 @@ def _sparse_cells(con: Any, cells: list[Cell], kept: int) -> tuple[int, ...]:
     return tuple(c.i for c, n in zip(cells, counts, strict=True) if int(n) < kept)
 
 
-TEMP = ("_staged", "_checked", "_rec", "_read", "_empty", "_text", "_text_read", "_span", "_bad")
+TEMP = (
+    "_staged",
+    "_checked",
+    "_rec",
+    "_numbered",
+    "_read",
+    "_empty",
+    "_text",
+    "_text_read",
+    "_span",
+    "_bad",
+)
 
 
 def drop(con: Any) -> None:

@@ -1,10 +1,11 @@
 """What is read of a raw export: the file into DuckDB (its reader, in parallel), each record's
 timestamp and cells parsed, and the raw texts the checks and the quarantine need.
 
-  _read / _rec   one row per record: the timestamp as naive local time or as an instant with
+  _read / _numbered / _rec
+                 one row per record: the timestamp as naive local time or as an instant with
                  an offset, each mapped cell as a number, and the raw texts (a wide file's only
-                 in the records where something does not parse, `texts`); _rec numbers the
-                 records (`rec`) and leaves out blank ones
+                 in the records where something does not parse, `texts`); _numbered numbers
+                 the records (`rec`), _rec leaves out the blank ones
   _text          a wide file's every text, read again where a quarantined record needs them
   _empty         the empty lines DuckDB skips, so that line numbers stay the file's
 """
@@ -143,13 +144,16 @@ def create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> No
                 f"none of site {site.site.name!r}'s point columns ({want}) are in this file — "
                 "a file of another site, or the wrong site file?",
             )
-        texts = [f"{_col(src, c.point)} as x{c.i}" for c in cells]
+        selects = [f"{_col(src, c.point)} as x{c.i}" for c in cells]
         # the number each cell holds, cast once, here (the read runs on every thread)
-        texts += [f"try_cast({_col(src, c.point)} as double) as v{c.i}" for c in cells]
+        selects += [f"try_cast({_col(src, c.point)} as double) as v{c.i}" for c in cells]
     else:
         _require_columns(src, site, [t.time_column, t.point_column, t.value_column], "long-format")
-        texts = [f"trim({_col(src, t.point_column)}) as point", f"{_col(src, t.value_column)} as x"]
-        texts += [f"try_cast({_col(src, t.value_column)} as double) as v"]
+        selects = [
+            f"trim({_col(src, t.point_column)}) as point",
+            f"{_col(src, t.value_column)} as x",
+        ]
+        selects += [f"try_cast({_col(src, t.value_column)} as double) as v"]
     raw, typed, naive, utc = _time_sql(src, site, _guess(con, src, site))
     every = [raw] + [_col(src, c) for c in _columns(src, site) if _col(src, c) != raw]
     blank = " and ".join(f"coalesce(trim({c}), '') = ''" for c in every)
@@ -160,7 +164,7 @@ def create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> No
     read = f"""
         select raw_ts, {naive} as naive, {utc} as utc_off, * exclude (raw_ts, tts, typed_ts)
         from (
-            select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(texts)},
+            select {raw} as raw_ts, trim({raw}) as tts, {typed}, {", ".join(selects)},
                    {blank} as blank
             from {_reader(src)}
         )
@@ -184,15 +188,19 @@ def create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> No
         con.execute(sql)
     except duckdb.Error as e:
         raise _read_error(src, e) from e
+    # every record numbered (blank ones too: stage's _skip steps over them), then _rec
     con.execute(
-        "create or replace temp view _rec as select * exclude (blank) "
-        f"from (select {rec_sql(con, '_read')} as rec, * from _read) where not blank"
+        f"create or replace temp view _numbered as select {_rec_sql(con, '_read')} as rec, * "
+        "from _read"
+    )
+    con.execute(
+        "create or replace temp view _rec as select * exclude (blank) from _numbered where not blank"
     )
     if src.empty_lines:
         _create_empty_lines(con, src.empty_lines)
 
 
-def rec_sql(con: Any, table: str) -> str:
+def _rec_sql(con: Any, table: str) -> str:
     """SQL: a record's number (1, 2, ...) in a table the file was read into, in file order."""
     # row ids count from an offset inside a transaction, and are consecutive in file order
     first, last, n = con.execute(f"select min(rowid), max(rowid), count(*) from {table}").fetchone()
@@ -209,7 +217,7 @@ def create_texts(con: Any, src: Source, site: SiteConfig, cells: tuple[Cell, ...
     con.execute(f"create or replace temp table _text_read as select {texts} from {_reader(src)}")
     con.execute(
         "create or replace temp view _text as "
-        f"select {rec_sql(con, '_text_read')} as rec, * from _text_read"
+        f"select {_rec_sql(con, '_text_read')} as rec, * from _text_read"
     )
 
 

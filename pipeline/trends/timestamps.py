@@ -53,20 +53,19 @@ def parse_sql(text: str, time_format: str | None, guessed: str | None) -> tuple[
         f"(case when suffix({text}, 'Z') or contains({tail}, '+') or contains({tail}, '-') "
         f"then regexp_matches({text}, {sql_str(OFFSET_PATTERN)}) else false end)"
     )
-    if time_format and not any(ch in time_format for ch in "Z+-"):
-        # what such a format accepts has no offset (no Z, + or - in it): look for one only
-        # where the value does not parse (the same result, without a look at every value)
-        naive = f"try_strptime({text}, {sql_str(time_format)})"
-        return (
-            naive,
-            f"case when {naive} is null and {has_offset} then try_cast({text} as timestamptz) end",
-        )
     if time_format:
         naive = f"try_strptime({text}, {sql_str(time_format)})"
     elif guessed:
         naive = f"coalesce(try_cast({text} as timestamp), try_strptime({text}, {sql_str(guessed)}))"
     else:
         naive = f"try_cast({text} as timestamp)"
+    if time_format and not any(ch in time_format for ch in "Z+-"):
+        # what such a format accepts has no offset (no Z, + or - in it): look for one only
+        # where the value does not parse (the same result, without a look at every value)
+        return (
+            naive,
+            f"case when {naive} is null and {has_offset} then try_cast({text} as timestamptz) end",
+        )
     return (
         f"case when not {has_offset} then {naive} end",
         f"case when {has_offset} then try_cast({text} as timestamptz) end",
