@@ -10,14 +10,36 @@ STATE ?= $(CURDIR)/state
 export THERMOPILOT_STATE := $(STATE)
 export DAGSTER_HOME := $(STATE)/dagster_home
 
-.PHONY: demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui
+.PHONY: lock lock-check demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui
 
-$(STAMP): pyproject.toml
+# Every package comes from requirements.lock (exact versions and sha256 hashes, dev tools and
+# pip itself included), written from pyproject.toml by `make lock`. The check runs first, with
+# the interpreter that makes the venv: a pin edited without `make lock` is one line, not an
+# install of yesterday's set. --no-deps: the lock is the whole set; pip check proves it.
+LOCK := requirements.lock
+LOCK_TOOLS := pip==26.0.1 pip-tools==7.5.3
+LOCK_VENV := .venv-lock
+
+lock-check:
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH"; exit 1; }
+	@$(PYTHON) tools/check_lock.py
+
+$(STAMP): pyproject.toml $(LOCK) | lock-check
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
 	touch $(STAMP)
+
+# Re-resolve the lock from pyproject.toml. Versions already in the lock are kept where they
+# still fit (pip-compile's rule), so a second run changes nothing; `make lock UPGRADE=1` takes
+# the newest of everything. pip-tools runs in its own small venv, pinned here.
+lock:
+	test -x $(LOCK_VENV)/bin/pip-compile || { $(PYTHON) -m venv $(LOCK_VENV) && \
+		$(LOCK_VENV)/bin/python -m pip install --quiet $(LOCK_TOOLS); }
+	$(LOCK_VENV)/bin/pip-compile --quiet --extra dev --generate-hashes --allow-unsafe \
+		--strip-extras --no-emit-index-url --no-emit-find-links $(if $(UPGRADE),--upgrade) \
+		-o $(LOCK) pyproject.toml
 
 $(DAGSTER_HOME)/dagster.yaml: config/dagster.yaml
 	mkdir -p $(DAGSTER_HOME)
@@ -36,8 +58,8 @@ fleet-ui: $(STAMP)
 	$(BIN)/thermopilot fleet ui --backend postgres
 
 lint: $(STAMP)
-	$(BIN)/ruff check pipeline tests benchmarks
-	$(BIN)/ruff format --check pipeline tests benchmarks
+	$(BIN)/ruff check pipeline tests benchmarks tools
+	$(BIN)/ruff format --check pipeline tests benchmarks tools
 
 typecheck: $(STAMP)
 	$(BIN)/mypy pipeline
@@ -45,7 +67,7 @@ typecheck: $(STAMP)
 pytest: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m pytest -q
 
-test: lint typecheck pytest
+test: lock-check lint typecheck pytest
 
 validate: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/dagster definitions validate -w workspace.yaml

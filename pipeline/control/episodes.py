@@ -66,7 +66,7 @@ class EpisodeData:
     def start_days(self) -> list[str]:
         """Local dates of the possible episode starts (to show they avoid the test span)."""
         local = self.ts_utc.tz_convert(self.site.tz)
-        return sorted({str(local[s].date()) for s in self.starts})
+        return sorted({str(local[int(s)].date()) for s in self.starts})
 
 
 def local_hours(ts_utc: pd.DatetimeIndex, tz: str) -> np.ndarray:

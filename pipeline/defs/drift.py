@@ -117,7 +117,7 @@ class DriftTick:
 
 
 def drift_tick(cursor: dict[str, Any], storage_id: int | None, md: dict[str, Any]) -> DriftTick:
-    cur = {"storage_id": None, "observed": [], "requested": []} | cursor
+    cur: dict[str, Any] = {"storage_id": None, "observed": [], "requested": []} | cursor
     if storage_id is None:
         return DriftTick(cur, skip="model_residuals has not been materialised yet")
     if cur["storage_id"] is not None and storage_id <= cur["storage_id"]:

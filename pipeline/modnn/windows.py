@@ -205,7 +205,12 @@ def segment_ids(clean_df: pd.DataFrame) -> np.ndarray:
     )
     ts = pd.DatetimeIndex(clean_df["ts_utc"]).as_unit("ns")
     brk = np.zeros(len(clean_df), bool)
-    brk[1:] = (regime[1:] != regime[:-1]) | (np.diff(ts.asi8) != STEP.value) | gap[1:] | gap[:-1]
+    brk[1:] = (
+        (regime[1:] != regime[:-1])
+        | (np.diff(ts.values.view(np.int64)) != STEP.value)
+        | gap[1:]
+        | gap[:-1]
+    )
     seg = np.cumsum(brk)
     seg[gap] = -1
     return seg

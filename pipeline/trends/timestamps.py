@@ -35,7 +35,8 @@ def guess_format(samples: Iterable[str]) -> str | None:
     iso = pd.to_datetime(pd.Series(values, dtype=object), format="ISO8601", errors="coerce")
     for value in (v for v, ok in zip(values, iso.notna(), strict=True) if not ok):
         try:
-            fmt = pd.tseries.api.guess_datetime_format(value)
+            # public since pandas 2.2; pandas-stubs 2.3 does not declare it
+            fmt = pd.tseries.api.guess_datetime_format(value)  # type: ignore[attr-defined]
         except Exception:  # noqa: BLE001 - any failure means "no format found"
             fmt = None
         return fmt
