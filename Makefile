@@ -10,7 +10,7 @@ STATE ?= $(CURDIR)/state
 export THERMOPILOT_STATE := $(STATE)
 export DAGSTER_HOME := $(STATE)/dagster_home
 
-.PHONY: lock lock-check demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui
+.PHONY: lock lock-check docs demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui
 
 # Every package comes from requirements.lock (exact versions and sha256 hashes, dev tools and
 # pip itself included), written from pyproject.toml by `make lock`. The check runs first, with
@@ -58,8 +58,12 @@ fleet-ui: $(STAMP)
 	$(BIN)/thermopilot fleet ui --backend postgres
 
 lint: $(STAMP)
-	$(BIN)/ruff check pipeline tests benchmarks tools
-	$(BIN)/ruff format --check pipeline tests benchmarks tools
+	$(BIN)/ruff check pipeline tests benchmarks tools docs/hooks
+	$(BIN)/ruff format --check pipeline tests benchmarks tools docs/hooks
+
+# the documentation site; --strict: a broken link, a missing page or a bad reference fails
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 
 typecheck: $(STAMP)
 	$(BIN)/mypy pipeline
@@ -67,7 +71,7 @@ typecheck: $(STAMP)
 pytest: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/python -m pytest -q
 
-test: lock-check lint typecheck pytest
+test: lock-check lint typecheck docs pytest
 
 validate: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/dagster definitions validate -w workspace.yaml

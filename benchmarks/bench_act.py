@@ -16,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import docs_page
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -88,6 +89,7 @@ def main() -> None:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1))
+    docs_page.write("bench_act", "The bundle's act: latency", out)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import docs_page
 import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
@@ -117,6 +118,7 @@ def main() -> None:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1))
+    docs_page.write("bench_control", "Control: env steps and SAC updates per second", out)
 
 
 if __name__ == "__main__":

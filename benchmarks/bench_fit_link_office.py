@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import docs_page
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -155,9 +157,14 @@ def main() -> int:
         f"{'':<22} best epoch {ours['best_epoch']}, test MAE {ours['mae_c']:.3f} C ({lead}), "
         f"step loop: {ours['step_loop']}"
     )
+    page = {k: ours[k] for k in ours if not isinstance(ours[k], list)}
     if not args.reference:
+        docs_page.write("bench_fit_link_office", "One fit of the real office (30/7/15 days)", page)
         return 0
     ref = bench_reference(args.seed, args.threads)
+    if ref is not None:
+        page["reference_modnn_3.2.0"] = {k: v for k, v in ref.items() if not isinstance(v, list)}
+    docs_page.write("bench_fit_link_office", "One fit of the real office (30/7/15 days)", page)
     if ref is None:
         print(
             f"reference modnn==3.2.0: not run (no venv at {reference_venv()}; see this file's docstring)"

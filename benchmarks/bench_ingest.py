@@ -28,6 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import docs_page
 import duckdb
 import numpy as np
 import pandas as pd
@@ -232,6 +233,25 @@ def main() -> None:
         f"rows in {summary['rows_in']:,} = kept {summary['rows_kept']:,} + quarantined "
         f"{summary['rows_quarantined']:,} ({'adds up' if adds_up else 'DOES NOT ADD UP'}); "
         f"reasons {summary['quarantine_reasons']}; clean rows {summary['clean_rows']:,}"
+    )
+    docs_page.write(
+        "bench_ingest",
+        "Ingest of a 1-minute export against DuckDB's bare read_csv",
+        {
+            "lines": lines,
+            "file_mb": round(size_mb),
+            "read_csv_s": round(reference, 3),
+            "ingest_s (best of runs)": round(seconds, 3),
+            "ratio_to_read_csv": round(ratio, 2),
+            "lines_per_s": round(lines / seconds),
+            "peak_memory_mb": round(peak_mb),
+            "ingest_cpu_s": round(cpu, 2),
+            "rows_in": summary["rows_in"],
+            "rows_kept": summary["rows_kept"],
+            "rows_quarantined": summary["rows_quarantined"],
+            "repeat": args.repeat,
+        },
+        "Targets: <= 10x read_csv (goal 5x), peak memory <= 600 MB (goal 300 MB).",
     )
     if args.breakdown:
         with tempfile.TemporaryDirectory() as tmp:

@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import docs_page
+
 from pipeline import paths
 from pipeline.site.config import load_site
 from pipeline.study.report import write_report
@@ -96,6 +98,12 @@ def main() -> None:
     for f in rep["findings"]:
         print(f"- {f['claim']} -> {f['verdict']}: {f['evidence']}")
     print(f"report: {rep['markdown_path']}")
+    docs_page.write(
+        "bench_prior_value_year",
+        "The prior-value study on a year of the virtual site",
+        {"runs": len(runs), "cached": result.cached, "report": str(rep["markdown_path"])},
+        "The study's figures and findings: [the study page](../study_virtual_year/study.md).",
+    )
 
 
 if __name__ == "__main__":

@@ -12,6 +12,8 @@ import datetime as dt
 import tempfile
 import time
 
+import docs_page
+
 from pipeline.hvac.baseline import Excitation, Guideline36Baseline
 from pipeline.virtual_site.gains import GainsConfig, OfficeGains
 from pipeline.virtual_site.simulate import run_closed_loop, simulate_site
@@ -38,6 +40,11 @@ def main() -> None:
         f"year of 15-minute simulation: {len(truth)} steps in {seconds:.1f} s "
         f"({seconds / len(truth) * 1e6:.0f} us/step) -- target < 60 s"
     )
+    page: dict[str, object] = {
+        "steps": len(truth),
+        "seconds": round(seconds, 2),
+        "us_per_step": round(seconds / len(truth) * 1e6),
+    }
     if args.with_trends:
         with tempfile.TemporaryDirectory() as out:
             t1 = time.perf_counter()
@@ -53,6 +60,8 @@ def main() -> None:
             f"simulate_site (year, with trend logs): {total:.1f} s, {result.rows} rows, "
             f"{result.seconds}"
         )
+        page["with_trend_logs_s"] = round(total, 1)
+    docs_page.write("bench_virtual_site_year", "A year of the EnergyPlus virtual site", page)
 
 
 if __name__ == "__main__":

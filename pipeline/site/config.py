@@ -28,12 +28,18 @@ class SiteFileError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # a field's docstring is its description: the site-file reference (docs/) is generated
+    # from these models, so it cannot drift from the code
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
 
 
 class SiteInfo(_Strict):
+    """The building: its name (the Dagster partition, the registry's model names) and clock."""
+
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+    """letters, digits, `_`, `.` and `-`; names the partition, the warehouse and the models"""
     timezone: str
+    """the IANA time zone of the BMS's local clock, e.g. `America/New_York`"""
 
     @field_validator("timezone")
     @classmethod
@@ -48,18 +54,27 @@ class SiteInfo(_Strict):
 
 
 class TrendsFormat(_Strict):
+    """How the BMS exports look."""
+
     shape: Literal["wide", "long"] = "wide"
+    """`wide`: one column per point; `long`: one row per (time, point, value)"""
     time_column: str = "timestamp"
-    time_format: str | None = None  # strftime format; inferred when absent
-    point_column: str = "point"  # long shape only
-    value_column: str = "value"  # long shape only
-    delimiter: str | None = None  # sniffed when absent
-    # the same instant and point read with different values (within a file or across files):
-    # "quarantine" keeps neither (both sources named), "newest_file" keeps the reading of the
-    # most recently modified file and quarantines the others as `superseded`
+    """the column holding each row's local time"""
+    time_format: str | None = None
+    """a strftime format of the time column; inferred when absent"""
+    point_column: str = "point"
+    """long shape only: the column naming the point"""
+    value_column: str = "value"
+    """long shape only: the column holding the reading"""
+    delimiter: str | None = None
+    """the field separator; sniffed when absent"""
     on_conflict: Literal["quarantine", "newest_file"] = "quarantine"
-    # readings before this instant (UTC) are clock errors: quarantined as timestamp_implausible
+    """the same instant and point read with different values (within a file or across files):
+    `quarantine` keeps neither (both sources named), `newest_file` keeps the reading of the
+    most recently modified file and quarantines the others as `superseded`"""
     min_timestamp: dt.date | dt.datetime = dt.date(2000, 1, 1)
+    """readings before this instant (UTC) are clock errors: quarantined as
+    `timestamp_implausible`"""
 
     @property
     def min_timestamp_utc(self) -> dt.datetime:
@@ -69,13 +84,19 @@ class TrendsFormat(_Strict):
 
 
 class PointSpec(_Strict):
+    """One role's point in the exports (`[points.ROLE]`, or `ROLE = { column = ..., unit = ... }`)."""
+
     column: str = Field(min_length=1)
+    """the column (wide) or point name (long) in the export"""
     unit: str
-    # analog points are time-weighted means over 15 minutes; "cov" points (counts,
-    # states) hold their last value (sample-and-hold).
+    """the point's unit as exported; converted to SI on ingest"""
     kind: Literal["analog", "cov"] | None = None
-    min: float | None = None  # plausible range in SI units; role defaults otherwise
+    """`analog` points are time-weighted means over 15 minutes; `cov` points (counts, states)
+    hold their last value (sample-and-hold); the role's default when absent"""
+    min: float | None = None
+    """lower end of the plausible range in SI units (the role's default otherwise)"""
     max: float | None = None
+    """upper end of the plausible range in SI units (the role's default otherwise)"""
 
     @field_validator("unit")
     @classmethod
@@ -88,8 +109,13 @@ class PointSpec(_Strict):
 
 
 class Regime(_Strict):
+    """A known change of how the building is used (`[[regimes]]`): training windows never cross
+    one, and a model is trained on one regime."""
+
     name: str = Field(min_length=1)
+    """the regime's name, as the clean table's `regime` column shows it"""
     start: dt.date | dt.datetime
+    """its first local day (or instant)"""
 
     @property
     def start_date(self) -> dt.datetime:
@@ -98,49 +124,82 @@ class Regime(_Strict):
 
 
 class Comfort(_Strict):
+    """The comfort bounds by local time (the paper's Table 2)."""
+
     occupied_start_hour: float = 6.0
+    """local hour the occupied band starts"""
     occupied_end_hour: float = 18.0
+    """local hour the occupied band ends"""
     occupied_low_c: float = 21.7
+    """lower bound while occupied [°C]"""
     occupied_high_c: float = 24.0
+    """upper bound while occupied [°C]"""
     unoccupied_low_c: float = 18.3
+    """lower bound while unoccupied [°C]"""
     unoccupied_high_c: float = 26.7
+    """upper bound while unoccupied [°C]"""
 
 
 class Actuators(_Strict):
+    """The AHU's equipment bounds (the paper's Table 2): every controller's output is clipped
+    to them."""
+
     supply_airflow_min_occupied_m3s: float = 0.09
+    """the least supply airflow while occupied [m³/s]"""
     supply_airflow_max_m3s: float = 0.28
+    """the most supply airflow [m³/s]; also the fan's design airflow"""
     supply_temp_min_c: float = 12.8
+    """the lowest supply-air temperature [°C]"""
     supply_temp_max_c: float = 32.2
+    """the highest supply-air temperature [°C]"""
     min_outdoor_airflow_m3s: float = 0.03
+    """the minimum outdoor air while occupied [m³/s]"""
 
 
 class ModelSettings(_Strict):
-    mae_threshold_c: float = 0.5  # gate of the consistency report
-    load_levels_kw: tuple[float, ...] = TRV_LEVELS_KW  # TRV sweep
-    # `[model.fit]`: model settings (fields of pipeline/modnn/config.py's ModelConfig) for this
-    # site's `thermopilot fit`, e.g. `fb_slope_max = 10.0`; the CLI checks names and types.
-    # Empty: the defaults. The variant, seed and threads are the CLI's flags.
+    """The zone model and its consistency gate."""
+
+    mae_threshold_c: float = 0.5
+    """the consistency gate's bar on the rolling test MAE [°C]"""
+    load_levels_kw: tuple[float, ...] = TRV_LEVELS_KW
+    """the HVAC load levels of the temperature-response-violation sweep [kW]"""
     fit: dict[str, bool | int | float] = {}
+    """`[model.fit]`: model settings (fields of `pipeline/modnn/config.py`'s ModelConfig) for
+    this site's fits, e.g. `fb_slope_max = 10.0`; names and types are checked. Empty: the
+    defaults. The variant, seed and threads are the CLI's flags."""
 
 
 class Cleaning(_Strict):
-    max_fill_minutes: int = Field(default=60, ge=0)  # gaps up to this long are filled and flagged
-    # how long a sample stays true when no newer one arrives (change-of-value logging):
-    max_hold_minutes: int = Field(default=60, gt=0)  # analog points
-    max_hold_minutes_cov: int = Field(default=24 * 60, gt=0)  # counts and states
-    min_coverage: float = 0.9  # asset check: share of non-gap steps per point
+    """How raw samples become the clean 15-minute table."""
+
+    max_fill_minutes: int = Field(default=60, ge=0)
+    """gaps up to this long are filled and flagged; longer ones stay gaps"""
+    max_hold_minutes: int = Field(default=60, gt=0)
+    """how long an analog sample stays true when no newer one arrives (change-of-value
+    logging)"""
+    max_hold_minutes_cov: int = Field(default=24 * 60, gt=0)
+    """the same for counts and states"""
+    min_coverage: float = 0.9
+    """asset check: the least share of non-gap steps per point"""
 
 
 class StudySettings(_Strict):
     """Grid of the prior-value study; the default is small so the demo stays fast."""
 
     train_days: tuple[int, ...] = (7, 14)
+    """training sizes of the grid [days]"""
     val_days: int = 7
+    """validation span [days]"""
     test_days: int = 15
+    """test span, the same for every run [days]"""
     seeds: int = 1
-    variants: tuple[str, ...] = ()  # empty: all five (modnn/config.py VARIANTS)
-    epochs: int | None = 40  # cap per run; None: early stopping only
+    """seeds per cell"""
+    variants: tuple[str, ...] = ()
+    """model variants; empty: all five (`pipeline/modnn/config.py` VARIANTS)"""
+    epochs: int | None = 40
+    """epoch cap per run; absent: early stopping only"""
     workers: int = 2
+    """processes training at once"""
 
 
 class ControlSettings(_Strict):
@@ -148,6 +207,7 @@ class ControlSettings(_Strict):
     the held-out days, or the baseline's violation where that is higher."""
 
     max_violation_ch_per_day: float = Field(default=0.10, ge=0)
+    """the agent's comfort bar on the held-out days [°C·h/day] (the baseline's, if higher)"""
 
 
 class DeploySettings(_Strict):
@@ -155,6 +215,7 @@ class DeploySettings(_Strict):
     least this coil-energy saving against the baseline (and the comfort rule met)."""
 
     min_saving: float = 0.0
+    """the least saving against the baseline for `production` (a fraction: 0.05 is 5 %)"""
 
 
 class DriftSettings(_Strict):
@@ -163,23 +224,41 @@ class DriftSettings(_Strict):
     `min_regime_days` of clean data."""
 
     threshold_ratio: float = Field(default=2.0, gt=1.0)
+    """daily MAE over validation MAE above which a day counts as drifted"""
     days: int = Field(default=3, ge=1)
+    """drifted days in a row before a boundary is suggested"""
     min_regime_days: int = Field(default=14, ge=3)
+    """clean days of the new regime needed before a retrain is requested"""
 
 
 class SiteConfig(_Strict):
+    """A site file: one building, one TOML file in `sites/`."""
+
     site: SiteInfo
+    """`[site]`: name and time zone (required)"""
     trends: TrendsFormat = TrendsFormat()
+    """`[trends]`: the shape of the exports"""
     points: dict[str, PointSpec]
+    """`[points]`: role -> point (required: zone_temp, outdoor_temp, solar, occupancy, and
+    hvac_load or supply_airflow with supply_temp)"""
     regimes: list[Regime] = []
+    """`[[regimes]]`: declared changes of use, in order of start"""
     comfort: Comfort = Comfort()
+    """`[comfort]`: comfort bounds by local time"""
     actuators: Actuators = Actuators()
+    """`[actuators]`: the AHU's equipment bounds"""
     model: ModelSettings = ModelSettings()
+    """`[model]`: the zone model and its gate"""
     cleaning: Cleaning = Cleaning()
+    """`[cleaning]`: gap filling and sample holding"""
     study: StudySettings = StudySettings()
+    """`[study]`: the prior-value study's grid"""
     control: ControlSettings = ControlSettings()
+    """`[control]`: the agent's comfort rule"""
     deploy: DeploySettings = DeploySettings()
+    """`[deploy]`: the registry gate's closed-loop bar"""
     drift: DriftSettings = DriftSettings()
+    """`[drift]`: when residuals ask for a retrain"""
     source_path: str | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")
