@@ -68,11 +68,41 @@ def test_reward_is_the_weighted_sum_of_eq_10() -> None:
     assert terms.total == pytest.approx([expected])
 
 
-def test_default_preset_changes_only_energy_and_comfort_weights() -> None:
+def test_default_preset_changes_energy_basis_and_two_weights() -> None:
     changed = {k for k, v in R.DEFAULT.to_dict().items() if R.PAPER.to_dict()[k] != v}
-    assert changed == {"energy", "comfort"}
-    # the baseline's ~1.1 kW mean coil load weighs 0.3-3x the comfort bonus
-    assert 0.3 <= abs(R.DEFAULT.energy) * 1.1 / R.DEFAULT.bonus <= 3.0
+    assert changed == {"energy", "comfort", "energy_basis"}
+    assert (R.PAPER.energy_basis, R.DEFAULT.energy_basis) == ("coil", "electric")
+    assert (R.DEFAULT.energy, R.DEFAULT.comfort) == (-0.24, -1.0)
+    # the baseline's ~0.4 kW mean electric demand weighs 0.3-3x the comfort bonus
+    assert 0.3 <= abs(R.DEFAULT.energy) * 0.4 / R.DEFAULT.bonus <= 3.0
+
+
+def test_the_electric_energy_term_is_the_metered_power() -> None:
+    """l_e on the electric basis is the step's electric kW, not the coil's thermal kW; the
+    paper's basis ignores the electric power it is given."""
+    common = {
+        "temp_c": np.array([23.0]),
+        "low_c": np.array([21.7]),
+        "high_c": np.array([24.0]),
+        "wanted": (np.array([0.1]), np.array([0.02]), np.array([14.0])),
+        "applied": (np.array([0.1]), np.array([0.02]), np.array([14.0])),
+        "coil_load_w": np.array([-3000.0]),
+        "action": np.array([[0.0, 0.0, 0.0]]),
+        "prev_action": np.array([[0.0, 0.0, 0.0]]),
+        "electric_w": np.array([1250.0]),
+    }
+    assert R.reward_terms(R.DEFAULT, **common).energy == pytest.approx([-0.24 * 1.25])
+    assert R.reward_terms(R.PAPER, **common).energy == pytest.approx([-1e-4 * 3.0])
+    with pytest.raises(ValueError, match="electric power"):
+        R.reward_terms(R.DEFAULT, **(common | {"electric_w": None}))
+
+
+def test_electric_power_is_coil_over_cop_plus_cube_law_fan() -> None:
+    from pipeline.hvac.energy import Plant, electric_power_w
+
+    plant = Plant(cop_heating=4.0, cop_cooling=2.5, fan_design_w=250.0, fan_design_m3s=0.28)
+    got = electric_power_w([2000.0, -2000.0, 0.0], [0.28, 0.14, 0.0], plant)
+    assert got == pytest.approx([2000 / 4 + 250, 2000 / 2.5 + 250 / 8, 0.0])
 
 
 # --- the environment ---------------------------------------------------------------------

@@ -36,19 +36,34 @@ def coil_w(zone_c: float, outdoor_c: float, sp: tuple[float, float, float]) -> f
 
 
 def test_night_flush_runs_outdoor_air_with_the_coil_off() -> None:
+    """At the default half airflow (the fan's power goes with the cube, the cooling
+    linearly), and at the share asked for."""
     sp = rules(zone_c=25.0, outdoor_c=18.0, hour=2.0)
-    assert sp[0] == LIM.supply_airflow_max_m3s and sp[1] == sp[0]
+    assert sp[0] == pytest.approx(0.5 * LIM.supply_airflow_max_m3s) and sp[1] == sp[0]
     assert coil_w(25.0, 18.0, sp) == 0.0
-    # at part airflow when asked (fan power goes with its cube, the cooling linearly)
     q, q_out, _ = prior_setpoints(
         np.array([25.0]),
         np.array([18.0]),
         np.array([2.0]),
         COMFORT,
         LIM,
-        PriorSettings(flush_airflow_fraction=0.5),
+        PriorSettings(flush_airflow_fraction=1.0),
     )
-    assert q[0] == pytest.approx(0.5 * LIM.supply_airflow_max_m3s) and q_out[0] == q[0]
+    assert q[0] == pytest.approx(LIM.supply_airflow_max_m3s) and q_out[0] == q[0]
+
+
+def test_cooling_airflow_is_staged_for_the_fan() -> None:
+    """Cooling airflow rises to the economical share of the maximum first, and past it only
+    when the cooling loop is near saturation: at full output the maximum."""
+    s = PriorSettings()
+    q_cap = s.econ_airflow_fraction * LIM.supply_airflow_max_m3s
+    mid = rules(
+        zone_c=24.0 - s.cool_below_high_k + s.cool_stage * s.cool_band_k, outdoor_c=32.0, hour=14.0
+    )
+    assert mid[0] == pytest.approx(q_cap)
+    assert rules(zone_c=24.0, outdoor_c=32.0, hour=14.0)[0] == pytest.approx(
+        LIM.supply_airflow_max_m3s
+    )
 
 
 def test_no_flush_when_the_outdoor_air_is_not_cool_enough_or_the_zone_is_cool() -> None:
@@ -118,16 +133,23 @@ def test_the_prior_term_pulls_the_actor_to_the_prior_and_plain_sac_is_untouched(
     small = SacConfig(
         timesteps=1024, num_envs=4, learning_starts=256, batch_size=64, hidden=32, seed=3
     )
-    core = prior_zone.core(64, seed=9)
-    obs = core.reset()
+    # observations over a whole day (every hour's rules), not only the midnight starts
+    core = prior_zone.core(16, seed=9)
+    prior = prior_fn(prior_zone, "rules")
+    assert prior is not None
+    seen = [core.reset()]
+    for _ in range(95):
+        seen.append(core.step(prior(seen[-1])).obs)
+    obs = np.concatenate(seen[::3])
     gaps = {}
     for name, weight in (("rules", 20.0), ("none", 0.0)):
         cfg = SacConfig(**{**small.to_dict(), "prior": name, "prior_weight": weight})
         fresh, _ = make_agent(prior_zone, cfg)
         agent, _ = train_agent(prior_zone, cfg)
         gaps[name] = (_gap(fresh, prior_zone, obs), _gap(agent, prior_zone, obs))
-    # measured here: 0.71 -> 0.42 with the term, 0.71 -> 0.79 without (768 updates of a
-    # 32-wide actor; the rules' action is discontinuous, so a short run cannot close the gap)
+    # measured here over a day of observations: 0.63 -> 0.15 with the term, 0.63 -> 0.50
+    # without (768 updates of a 32-wide actor; the rules' action is discontinuous, so a short
+    # run cannot close the gap)
     before, after = gaps["rules"]
     assert after < 0.7 * before  # pulled towards the rules
     assert after < 0.7 * gaps["none"][1]  # without the term nothing pulls it there

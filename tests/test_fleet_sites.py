@@ -158,12 +158,19 @@ def test_cli_simulate_fleet(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 def test_fan_power_follows_the_buildings_own_design_airflow() -> None:
     """A fleet AHU sized for twice the airflow draws twice the design power at its design
-    point and the same cube law below it; the reference office's figures are unchanged."""
+    point and the same cube law below it; the reference office's figures are unchanged; a
+    site's [plant] fan figures win over the scaled default."""
     import numpy as np
 
-    from pipeline.virtual_site.report import FAN_DESIGN_M3S, FAN_DESIGN_W, fan_power_w
+    from pipeline.hvac.energy import REFERENCE_FAN_M3S, REFERENCE_FAN_W, Plant, fan_power_w
+    from pipeline.site.config import Actuators, PlantSettings
 
     q = np.array([0.0, 0.14, 0.28])
-    assert np.allclose(fan_power_w(q), FAN_DESIGN_W * (q / FAN_DESIGN_M3S) ** 3)
-    big = fan_power_w(np.array([0.56, 0.28]), design_m3s=0.56)
-    assert np.allclose(big, [2 * FAN_DESIGN_W, 2 * FAN_DESIGN_W / 8])
+    ref = Plant.of(PlantSettings(), Actuators())
+    assert (ref.fan_design_w, ref.fan_design_m3s) == (250.0, 0.28)
+    assert np.allclose(fan_power_w(q, ref), [0.0, 250.0 / 8, 250.0])
+    big = Plant.of(PlantSettings(), Actuators(supply_airflow_max_m3s=0.56))
+    assert np.allclose(fan_power_w(np.array([0.56, 0.28]), big), [500.0, 500.0 / 8])
+    own = Plant.of(PlantSettings(fan_design_w=400.0, fan_design_m3s=0.4), Actuators())
+    assert np.allclose(fan_power_w(np.array([0.2]), own), [50.0])
+    assert (REFERENCE_FAN_W, REFERENCE_FAN_M3S) == (250.0, 0.28)

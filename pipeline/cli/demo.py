@@ -56,11 +56,14 @@ def summary(
         "trv_ch": rep.get("trv_ch"),
         "wrong_sign_fraction": rep.get("wrong_sign_fraction"),
         "saving_fraction": ev.get("saving_fraction"),
+        "agent_electric_kwh": ev.get("agent_electric_kwh"),
+        "baseline_electric_kwh": ev.get("baseline_electric_kwh"),
+        "cost_saving_fraction": ev.get("cost_saving_fraction"),
+        "coil_saving_fraction": ev.get("coil_saving_fraction"),
+        "prior_rules_saving_fraction": ev.get("prior_rules_saving_fraction"),
         "saving_fraction_vs_economizer": ev.get("saving_fraction_vs_economizer"),
         "agent_violation_ch_per_day": ev.get("agent_violation_ch_per_day"),
         "baseline_violation_ch_per_day": ev.get("baseline_violation_ch_per_day"),
-        "agent_electric_kwh": ev.get("agent_electric_kwh"),
-        "baseline_electric_kwh": ev.get("baseline_electric_kwh"),
         "controller_version": dep.get("version"),
         "controller_aliases": dep.get("aliases"),
         "pimodnn_aliases": dep.get("pimodnn_aliases"),
@@ -90,16 +93,18 @@ def _print(s: dict[str, Any]) -> None:
             f"{fmt(s['trv_ch'], '.3g')} degC*h / {fmt(s['wrong_sign_fraction'], '.2%')}",
         ),
         (
-            "coil saving vs G36 (vs economizer)",
-            f"{fmt(s['saving_fraction'], '.1%')} ({fmt(s['saving_fraction_vs_economizer'], '.1%')})",
+            "electric saving vs G36 + economizer",
+            f"{fmt(s['saving_fraction'], '.1%')} ({fmt(s['agent_electric_kwh'], '.1f')} vs "
+            f"{fmt(s['baseline_electric_kwh'], '.1f')} kWh; rules alone "
+            f"{fmt(s['prior_rules_saving_fraction'], '.1%')})",
+        ),
+        (
+            "cost / coil saving",
+            f"{fmt(s['cost_saving_fraction'], '.1%')} / {fmt(s['coil_saving_fraction'], '.1%')}",
         ),
         (
             "violation agent / baseline",
             f"{fmt(s['agent_violation_ch_per_day'], '.3f')} / {fmt(s['baseline_violation_ch_per_day'], '.3f')} degC*h/day",
-        ),
-        (
-            "electric agent / baseline",
-            f"{fmt(s['agent_electric_kwh'], '.1f')} / {fmt(s['baseline_electric_kwh'], '.1f')} kWh",
         ),
         ("controller version, aliases", f"{s['controller_version']} {s['controller_aliases']}"),
         ("zone model aliases", f"{s['pimodnn_aliases']}"),

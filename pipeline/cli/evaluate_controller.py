@@ -38,11 +38,12 @@ def run(args: argparse.Namespace) -> int:
     ev = out["values"]["controller_evaluation"]
     ev = {**ev, "checks": {k: v for k, v in out["checks"].items() if k == "agent_keeps_comfort"}}
     print(
-        f"{ev['days']} days from {ev['dates'][0]}: coil {ev['agent_coil_kwh']:.1f} kWh vs baseline "
-        f"{ev['baseline_coil_kwh']:.1f} (saving {ev['saving_fraction']:.1%}; vs economizer "
-        f"{ev['saving_fraction_vs_economizer']:.1%}), violation {ev['agent_violation_ch_per_day']:.3f} "
-        f"vs {ev['baseline_violation_ch_per_day']:.3f} degC*h/day, electric {ev['agent_electric_kwh']:.1f} "
-        f"vs {ev['baseline_electric_kwh']:.1f} kWh"
+        f"{ev['days']} days from {ev['dates'][0]}: electricity {ev['agent_electric_kwh']:.1f} kWh "
+        f"vs {ev['baseline_electric_kwh']:.1f} for G36 with its economizer (saving "
+        f"{ev['saving_fraction']:.1%}; rules alone {ev['prior_rules_saving_fraction']:.1%}; "
+        f"cost {ev['cost_saving_fraction']:.1%}, coil {ev['coil_saving_fraction']:.1%}), "
+        f"violation {ev['agent_violation_ch_per_day']:.3f} vs "
+        f"{ev['baseline_violation_ch_per_day']:.3f} degC*h/day"
     )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -78,7 +78,7 @@ def _step_4(gen: dict[str, Any] | None) -> dict[str, str]:
     a, b = gen["agent"], gen["baseline"]
     why = (
         f"{len(days)} day(s) outside {lo}..{hi} degC: violation {a['comfort_violation_ch_per_day']:.3f} "
-        f"vs baseline {b['comfort_violation_ch_per_day']:.3f} degC*h/day, saving {gen['saving_fraction']:.1%}"
+        f"vs baseline {b['comfort_violation_ch_per_day']:.3f} degC*h/day, electric saving {gen['saving_fraction']:.1%}"
     )
     return {"step": name, "status": PASS if gen["status"] == "pass" else FAIL, "why": why}
 

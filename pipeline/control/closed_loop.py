@@ -1,10 +1,13 @@
-"""Closed-loop evaluation: the agent and the Guideline-36 baseline (economizer off and on) run the
-EnergyPlus virtual site over the same held-out days, with the data's weather and the gains of
-the regime trained on. The only module of `control/` that imports the simulator.
+"""Closed-loop evaluation: the agent, the rules it is pulled towards and Guideline 36 (with its
+economizer: the baseline of record; and without, reported) run the EnergyPlus virtual site
+over the same held-out days, with the data's weather and the gains of the regime trained on.
+The only module of `control/` that imports the simulator.
 
-KPIs come from `virtual_site.report` (one definition): coil energy, comfort violation
-(degC*h/day, BOPTEST's tdis in K*h), peak coil load, fan energy (cube law, stated design point),
-electric total (coil over a stated COP plus fan), and the smoothness of the actions. The same
+KPIs come from `virtual_site.report` (one definition), in BOPTEST's spirit: electric energy
+(coil over the site's COPs plus the cube-law fan, `[plant]`), cost (`[tariff]`: time-of-use
+energy and the monthly demand charge), CO2, peak electric demand, comfort violation
+(degC*h/day; discomfort in K*h, BOPTEST's tdis), coil energy and fan energy, and the
+smoothness of the actions. The headline `saving_fraction` is 1 - agent/baseline electric kWh. The same
 controllers also run inside the learned model over the same days (`model_gap`), and days whose
 outdoor temperature leaves the training days' range are reported apart (`generalisation`).
 """
@@ -24,6 +27,7 @@ from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import bounds_array, local_hour, occupied_array
+from pipeline.hvac.energy import Plant
 from pipeline.hvac.policy_controller import Policy, PolicyController
 from pipeline.hvac.prior_policy import prior_action
 from pipeline.modnn.stepper import ZoneStepper
@@ -31,22 +35,24 @@ from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import FEATURES, Spans, X
 from pipeline.site.config import SiteConfig
 from pipeline.virtual_site.gains import GainsConfig, OfficeGains
-from pipeline.virtual_site.report import (
-    COP,
-    daily_report,
-    fan_design_w,
-    simulated_days,
-    site_report,
-)
+from pipeline.virtual_site.report import daily_report, simulated_days, site_report
 from pipeline.virtual_site.simulate import run_closed_loop
 
-CONTROLLERS = ("agent", "baseline", "baseline_economizer")
+# "baseline" is Guideline 36 with its economizer (differential dry-bulb with its high limit),
+# the reference a controls engineer accepts; the economizer-off sequence is reported beside it
+CONTROLLERS = ("agent", "baseline", "g36_no_economizer", "prior_rules")
 KPI_KEYS = (
-    "coil_energy_kwh",
+    "electric_kwh",
+    "cost",
+    "energy_cost",
+    "demand_cost",
+    "co2_kg",
+    "peak_electric_kw",
     "comfort_violation_ch_per_day",
+    "discomfort_kh",
+    "coil_energy_kwh",
     "peak_coil_load_kw",
     "fan_energy_kwh",
-    "electric_kwh",
     "fan_hours",
 )
 
@@ -81,7 +87,7 @@ def baselines(site: SiteConfig) -> dict[str, Controller]:
             BaselineSettings(comfort=site.comfort, limits=site.actuators, economizer=economizer)
         )
 
-    return {"baseline": g36(False), "baseline_economizer": g36(True)}
+    return {"baseline": g36(True), "g36_no_economizer": g36(False)}
 
 
 def run_on_site(controller: Controller, site: SiteConfig, plan: EvaluationPlan) -> pd.DataFrame:
@@ -114,16 +120,17 @@ def smoothness(truth: pd.DataFrame, site: SiteConfig) -> float:
     return float(np.abs(np.diff(a, axis=0)).sum(axis=1).mean()) if len(a) > 1 else 0.0
 
 
-def fan_design_m3s(site: SiteConfig) -> float:
-    """The AHU's design airflow: the site's maximum supply airflow (fan power scales with it)."""
-    return site.actuators.supply_airflow_max_m3s
+def plant(site: SiteConfig) -> Plant:
+    """The site's plant: `[plant]`'s COPs and fan (its design airflow by default the site's
+    maximum supply airflow)."""
+    return Plant.of(site.plant, site.actuators)
 
 
 def kpis(truth: pd.DataFrame, site: SiteConfig) -> dict[str, Any]:
-    rep = site_report(truth, fan_design_m3s(site))
+    rep = site_report(truth, plant(site), site.tariff)
     out = {k: rep[k] for k in KPI_KEYS}
     out["smoothness"] = round(smoothness(truth, site), 4)
-    out["tdis_kh"] = round(rep["comfort_violation_ch_per_day"] * rep["days"], 3)
+    out["tdis_kh"] = rep["discomfort_kh"]
     return out
 
 
@@ -222,7 +229,7 @@ def generalisation(
     return block | {
         "agent": a,
         "baseline": b,
-        "saving_fraction": _saving(a["coil_energy_kwh"], b["coil_energy_kwh"]),
+        "saving_fraction": _saving(a["electric_kwh"], b["electric_kwh"]),
         "status": "pass" if ok else "fail",
     }
 
@@ -249,55 +256,82 @@ def evaluate_agent(
     in_model = {
         name: kpis(rollout_in_model(make(), bundle, history, runs[name], site), site)
         for name, make in controllers.items()
-        if name != "baseline_economizer"
+        if name != "g36_no_economizer"
     }
-    r = k["prior_rules"]
-    a, b, e = k["agent"], k["baseline"], k["baseline_economizer"]
-    per_day = _per_day(runs, fan_design_m3s(site))
+    r, a, b, n = k["prior_rules"], k["agent"], k["baseline"], k["g36_no_economizer"]
+    p = plant(site)
     return {
         "days": plan.days,
         "dates": plan.dates,
-        "saving_fraction": _saving(a["coil_energy_kwh"], b["coil_energy_kwh"]),
+        # the headline: electricity against Guideline 36 with its economizer
+        "saving_fraction": _saving(a["electric_kwh"], b["electric_kwh"]),
+        "coil_saving_fraction": _saving(a["coil_energy_kwh"], b["coil_energy_kwh"]),
+        "cost_saving_fraction": _saving(a["cost"], b["cost"]),
         "agent_violation_ch_per_day": a["comfort_violation_ch_per_day"],
         "baseline_violation_ch_per_day": b["comfort_violation_ch_per_day"],
+        "agent_electric_kwh": a["electric_kwh"],
+        "baseline_electric_kwh": b["electric_kwh"],
+        "agent_cost": a["cost"],
+        "baseline_cost": b["cost"],
+        "agent_co2_kg": a["co2_kg"],
+        "baseline_co2_kg": b["co2_kg"],
+        "agent_peak_electric_kw": a["peak_electric_kw"],
+        "baseline_peak_electric_kw": b["peak_electric_kw"],
         "agent_coil_kwh": a["coil_energy_kwh"],
         "baseline_coil_kwh": b["coil_energy_kwh"],
         "agent_peak_kw": a["peak_coil_load_kw"],
         "baseline_peak_kw": b["peak_coil_load_kw"],
-        "saving_fraction_vs_economizer": _saving(a["coil_energy_kwh"], e["coil_energy_kwh"]),
-        "economizer_coil_kwh": e["coil_energy_kwh"],
-        "economizer_violation_ch_per_day": e["comfort_violation_ch_per_day"],
         "agent_fan_kwh": a["fan_energy_kwh"],
         "baseline_fan_kwh": b["fan_energy_kwh"],
-        "agent_electric_kwh": a["electric_kwh"],
-        "baseline_electric_kwh": b["electric_kwh"],
+        # kept for scripts that read them: the baseline is now the economizer sequence, so
+        # these equal the headline and the baseline's figures
         "electric_saving_fraction": _saving(a["electric_kwh"], b["electric_kwh"]),
+        "saving_fraction_vs_economizer": _saving(a["electric_kwh"], b["electric_kwh"]),
+        "economizer_coil_kwh": b["coil_energy_kwh"],
+        "economizer_violation_ch_per_day": b["comfort_violation_ch_per_day"],
+        # Guideline 36 with its economizer off: the earlier baseline, a reported row
+        "g36_no_economizer_electric_kwh": n["electric_kwh"],
+        "g36_no_economizer_coil_kwh": n["coil_energy_kwh"],
+        "g36_no_economizer_cost": n["cost"],
+        "g36_no_economizer_violation_ch_per_day": n["comfort_violation_ch_per_day"],
+        "g36_no_economizer_saving_fraction": _saving(a["electric_kwh"], n["electric_kwh"]),
         # the rules the actor was regularised towards, on the same days: what SAC added to them
-        "prior_rules_saving_fraction": _saving(r["coil_energy_kwh"], b["coil_energy_kwh"]),
+        "prior_rules_saving_fraction": _saving(r["electric_kwh"], b["electric_kwh"]),
+        "prior_rules_coil_saving_fraction": _saving(r["coil_energy_kwh"], b["coil_energy_kwh"]),
+        "prior_rules_electric_kwh": r["electric_kwh"],
         "prior_rules_violation_ch_per_day": r["comfort_violation_ch_per_day"],
-        "saving_fraction_vs_prior_rules": _saving(a["coil_energy_kwh"], r["coil_energy_kwh"]),
+        "saving_fraction_vs_prior_rules": _saving(a["electric_kwh"], r["electric_kwh"]),
         "kpis": k,
         "model_gap": {"in_model": in_model, "on_site": {n: k[n] for n in in_model}},
         "generalisation": generalisation(runs, site, train_range_c),
-        "per_day": per_day,
+        "per_day": _per_day(runs, site),
         "assumptions": {
-            "fan_design_w": round(fan_design_w(fan_design_m3s(site)), 2),
-            "fan_design_m3s": fan_design_m3s(site),
-            "cop": COP,
+            "cop_heating": p.cop_heating,
+            "cop_cooling": p.cop_cooling,
+            "fan_design_w": round(p.fan_design_w, 2),
+            "fan_design_m3s": p.fan_design_m3s,
+            "tariff": site.tariff.model_dump(mode="json"),
+            "baseline": "Guideline 36 with its economizer (differential dry-bulb, high limit "
+            f"{BaselineSettings().economizer_high_limit_c} degC)",
         },
         "steps_per_day": STEPS_PER_DAY,
     }
 
 
-def _per_day(runs: dict[str, pd.DataFrame], fan_m3s: float) -> list[dict[str, Any]]:
-    daily = {name: daily_report(df, fan_m3s) for name, df in runs.items()}
+def _per_day(runs: dict[str, pd.DataFrame], site: SiteConfig) -> list[dict[str, Any]]:
+    daily = {name: daily_report(df, plant(site), site.tariff) for name, df in runs.items()}
     out = []
     for i, a in enumerate(daily["agent"]):
         row: dict[str, Any] = {"date": a["date"]}
         for name in CONTROLLERS:
+            if name not in daily:
+                continue
             d = daily[name][i]
+            row[f"{name}_electric_kwh"] = d["electric_kwh"]
             row[f"{name}_coil_kwh"] = d["coil_energy_kwh"]
+            row[f"{name}_fan_kwh"] = d["fan_energy_kwh"]
             row[f"{name}_violation_ch"] = d["comfort_violation_ch_per_day"]
             row[f"{name}_peak_kw"] = d["peak_coil_load_kw"]
+            row[f"{name}_peak_electric_kw"] = d["peak_electric_kw"]
         out.append(row)
     return out

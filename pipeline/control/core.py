@@ -23,6 +23,7 @@ from pipeline.control.reward import DEFAULT, F_PER_K, RewardTerms, RewardWeights
 from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import clip_arrays, coil_deadband, mixed_temp_c, supply_load_w
 from pipeline.hvac.comfort import bounds_array, occupied_array
+from pipeline.hvac.energy import Plant, electric_power_w
 from pipeline.modnn.stepper import StepState, ZoneStepper
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import X
@@ -68,6 +69,7 @@ def step_reward(
     narrowed by `margin_c` on each side (training against a margin leaves room for the
     learned model's error; the evaluation always uses the site's own bounds)."""
     air = air or apply_action(action, site, temp_c, t_out_c, hour)
+    plant = Plant.of(site.plant, site.actuators)
     low, high = bounds_array((hour + STEP_HOURS) % 24.0, site.comfort)
     low, high = low + margin_c, high - margin_c
     terms = reward_terms(
@@ -80,6 +82,7 @@ def step_reward(
         coil_load_w=air.coil_load_w,
         action=action,
         prev_action=prev_action,
+        electric_w=electric_power_w(air.coil_load_w, air.applied[0], plant),
     )
     return terms, air
 

@@ -92,28 +92,60 @@ def evaluate_state(
         training_range(clean, rw),
     )
     out["comfort_limit_ch_per_day"] = comfort_limit(out, site)
+    out |= comfort_days(out)
     out["agent"] = {"key": agent.key, "config": agent.config}
     where = out_dir / key
     where.mkdir(parents=True, exist_ok=True)
     out["report_dir"] = str(where)
     png = plots.save_png(daily_energy_png(out), where / "daily_energy.png")
     md = report_markdown(out)
-    (where / "evaluation.md").write_text(md + "\n\n![daily coil energy](daily_energy.png)\n")
+    (where / "evaluation.md").write_text(md + "\n\n![daily electricity](daily_energy.png)\n")
     (where / "evaluation.json").write_text(json.dumps(out, indent=1, default=str))
     return out, md + "\n\n" + plots.markdown_image(png.read_bytes(), "daily energy"), False
 
 
+def comfort_days(out: dict[str, Any]) -> dict[str, Any]:
+    """The agent's comfort day by day against the limit: the worst day and the days over it
+    (an average can hide a bad day)."""
+    limit = out["comfort_limit_ch_per_day"]
+    days = [(d["date"], d["agent_violation_ch"]) for d in out["per_day"]]
+    worst = max(days, key=lambda d: d[1]) if days else ("", 0.0)
+    return {
+        "agent_worst_day_violation_ch": worst[1],
+        "agent_worst_day": worst[0],
+        "agent_days_over_limit": [d for d, v in days if v > limit],
+    }
+
+
+ROWS = (
+    ("baseline", "G36 + economizer (baseline)", "tab:gray"),
+    ("g36_no_economizer", "G36, economizer off", "tab:olive"),
+    ("prior_rules", "rules alone", "tab:blue"),
+    ("agent", "agent", "tab:red"),
+)
+
+
 def daily_energy_png(out: dict[str, Any]) -> bytes:
+    """Daily electricity by component (coil over its COP, fan) for each controller, and
+    comfort per day against the limit."""
     days = pd.DataFrame(out["per_day"])
-    fig, ax = plots.figure(10, 3.0, rows=2)
+    rows = [r for r in ROWS if f"{r[0]}_electric_kwh" in days]
+    fig, ax = plots.figure(11, 3.2, rows=2)
     x = np.arange(len(days))
-    for i, (name, color) in enumerate(
-        (("baseline", "tab:gray"), ("baseline_economizer", "tab:blue"), ("agent", "tab:red"))
-    ):
-        ax[0, 0].bar(x + (i - 1) * 0.27, days[f"{name}_coil_kwh"], 0.27, color=color, label=name)
-        ax[1, 0].bar(x + (i - 1) * 0.27, days[f"{name}_violation_ch"], 0.27, color=color)
-    ax[0, 0].set_ylabel("coil energy [kWh/day]")
-    ax[0, 0].legend(fontsize=8)
+    width = 0.8 / len(rows)
+    for i, (name, label, color) in enumerate(rows):
+        off = x + (i - (len(rows) - 1) / 2) * width
+        fan = days[f"{name}_fan_kwh"]
+        coil = days[f"{name}_electric_kwh"] - fan
+        ax[0, 0].bar(off, coil, width, color=color, label=f"{label}: coil")
+        ax[0, 0].bar(off, fan, width, bottom=coil, color=color, alpha=0.45, hatch="//")
+        ax[1, 0].bar(off, days[f"{name}_violation_ch"], width, color=color)
+    ax[0, 0].set_ylabel("electricity [kWh/day]\n(hatched: fan)")
+    ax[0, 0].legend(fontsize=7, ncol=len(rows))
+    limit = out.get("comfort_limit_ch_per_day")
+    if limit is not None:
+        ax[1, 0].axhline(limit, color="k", lw=0.8, ls="--", label=f"limit {limit:.2f} °C·h/day")
+        ax[1, 0].legend(fontsize=7)
     ax[1, 0].set_ylabel("violation [°C·h/day]")
     ax[1, 0].set_xticks(x, [d[5:] for d in days["date"]], rotation=45, fontsize=7)
     return plots.png_bytes(fig)
@@ -121,33 +153,45 @@ def daily_energy_png(out: dict[str, Any]) -> bytes:
 
 def report_markdown(out: dict[str, Any]) -> str:
     k = out["kpis"]
+    names = dict((n, label) for n, label, _ in ROWS)
     rows = [
-        f"| {name} | {v['coil_energy_kwh']:.1f} | {v['comfort_violation_ch_per_day']:.3f} | "
-        f"{v['peak_coil_load_kw']:.2f} | {v['fan_energy_kwh']:.1f} | {v['electric_kwh']:.1f} | "
-        f"{v['smoothness']:.3f} |"
+        f"| {names.get(name, name)} | {v['electric_kwh']:.1f} | {v['cost']:.2f} | "
+        f"{v['peak_electric_kw']:.2f} | {v['comfort_violation_ch_per_day']:.3f} | "
+        f"{v['coil_energy_kwh']:.1f} | {v['fan_energy_kwh']:.1f} | {v['fan_hours']:.0f} | "
+        f"{v['co2_kg']:.1f} |"
         for name, v in k.items()
     ]
     gap = out["model_gap"]
+    a = out["assumptions"]
+    limit = out["comfort_limit_ch_per_day"]
+    over = out.get("agent_days_over_limit", [])
     return "\n".join(
         [
             f"# Closed loop on the virtual site, {out['dates'][0]} .. {out['dates'][-1]} ({out['days']} days)",
             "",
-            f"- coil energy saving against the baseline: **{out['saving_fraction']:.1%}** "
-            f"(against the baseline with economizer: {out['saving_fraction_vs_economizer']:.1%}); "
-            f"electric (coil / COP {out['assumptions']['cop']:g} + fan): {out['electric_saving_fraction']:.1%}",
+            f"- **electricity saving against Guideline 36 with its economizer: "
+            f"{out['saving_fraction']:.1%}** ({out['agent_electric_kwh']:.1f} against "
+            f"{out['baseline_electric_kwh']:.1f} kWh); cost {out['cost_saving_fraction']:.1%}, "
+            f"coil energy {out['coil_saving_fraction']:.1%}",
+            f"- against Guideline 36 with its economizer off: {out['g36_no_economizer_saving_fraction']:.1%}",
             f"- the rules the actor was regularised towards, alone: "
             f"{out['prior_rules_saving_fraction']:.1%} at {out['prior_rules_violation_ch_per_day']:.3f} "
             f"°C·h/day (the agent against them: {out['saving_fraction_vs_prior_rules']:.1%})",
             f"- comfort: agent {out['agent_violation_ch_per_day']:.3f} °C·h/day, limit "
-            f"{out['comfort_limit_ch_per_day']:.3f} (max of the baseline's and the site's rule)",
-            f"- inside the learned model: agent {gap['in_model']['agent']['coil_energy_kwh']:.1f} kWh at "
-            f"{gap['in_model']['agent']['comfort_violation_ch_per_day']:.3f} °C·h/day, baseline "
-            f"{gap['in_model']['baseline']['coil_energy_kwh']:.1f} kWh",
+            f"{limit:.3f} (max of the baseline's and the site's rule); worst day "
+            f"{out.get('agent_worst_day', '')} at {out.get('agent_worst_day_violation_ch', 0.0):.3f}; "
+            f"days over the limit: {len(over)}" + (f" ({', '.join(over)})" if over else ""),
+            f"- inside the learned model: agent {gap['in_model']['agent']['electric_kwh']:.1f} kWh "
+            f"electric at {gap['in_model']['agent']['comfort_violation_ch_per_day']:.3f} °C·h/day, "
+            f"baseline {gap['in_model']['baseline']['electric_kwh']:.1f} kWh",
             f"- generalisation (days outside the training outdoor range "
             f"{out['generalisation']['train_outdoor_range_c']}): {out['generalisation']['status']}",
+            f"- electricity: heating / COP {a['cop_heating']:g} + cooling / COP {a['cop_cooling']:g} "
+            f"+ fan {a['fan_design_w']:g} W at {a['fan_design_m3s']:g} m³/s (cube law); cost at "
+            f"the site's [tariff]",
             "",
-            "| controller | coil kWh | violation °C·h/day | peak kW | fan kWh | electric kWh | smoothness |",
-            "| --- | --- | --- | --- | --- | --- | --- |",
+            "| controller | electric kWh | cost | peak kW | violation °C·h/day | coil kWh (thermal) | fan kWh | fan h | CO₂ kg |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
             *rows,
         ]
     )

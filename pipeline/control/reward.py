@@ -4,7 +4,8 @@
 
 - l_s  comfort violation: degF outside that hour's bounds (Eq 11)
 - l_a  action violation: what the clip removed, CFM for airflows and degF for T_sup (Eq 12)
-- l_e  coil energy: |coil load| in kW, so heating and cooling both cost (Eq 13)
+- l_e  energy in kW (Eq 13): the paper's |coil load| (`paper`), or the electric power the meter
+       bills (`default`): heating / COP + cooling / COP + the cube-law fan (`hvac/energy.py`)
 - l_Q  supply airflow in CFM
 - l_c  comfort bonus: 1 when l_s = l_a = 0 (Eq 14)
 - l_r  smoothness: sum of |a_t - a_{t-1}| in normalised actions (Eq 15)
@@ -36,8 +37,9 @@ class RewardWeights:
     airflow: float  # r4, per CFM
     bonus: float  # r5
     smoothness: float  # r6, per unit of normalised action change
+    energy_basis: str = "coil"  # l_e: "coil" (|coil load|, Eq 13 as printed) or "electric"
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
@@ -50,14 +52,18 @@ PAPER = RewardWeights(
     bonus=0.04,
     smoothness=-1e-3,
 )
-# The default changes two weights of Table A3, and says so:
-# - r3 (energy) -1e-4 -> -0.08 per kW: the baseline's mean coil load on the virtual site's train
-#   span (~1.1 kW) then costs ~0.09 per step, 2.3x the comfort bonus (inside 0.3-3x), instead of
-#   ~1e-4, which an agent ignores;
+# The default changes Table A3 in three ways, and says so:
+# - l_e is electric kW (coil over its COPs plus the cube-law fan), what the meter bills, not
+#   the coil's thermal kW: an agent rewarded on coil heat buys it back with fan power (measured:
+#   a 21 % coil saving at 12 % more electricity);
+# - r3 (energy) -1e-4 -> -0.24 per electric kW: the baseline's mean electric demand on the
+#   virtual site's train span (~0.4 kW) then costs ~0.09 per step, 2.3x the comfort bonus
+#   (inside 0.3-3x), instead of ~1e-4, which an agent ignores (the earlier -0.08 per coil kW
+#   at COP 3, the same scale);
 # - r1 (comfort) -0.1 -> -1.0 per degF: with energy now worth something, a tenth of a degF
 #   outside the bounds must still cost more than the energy it saves, or the agent trades
 #   comfort for kWh (measured: violations of 0.3-0.7 degC*h/day at -0.1).
-DEFAULT = replace(PAPER, energy=-0.08, comfort=-1.0)
+DEFAULT = replace(PAPER, energy=-0.24, comfort=-1.0, energy_basis="electric")
 PRESETS = {"default": DEFAULT, "paper": PAPER}
 TERMS = ("comfort", "action", "energy", "airflow", "bonus", "smoothness")
 
@@ -127,13 +133,22 @@ def reward_terms(
     coil_load_w: ArrayLike,
     action: ArrayLike,
     prev_action: ArrayLike,
+    electric_w: ArrayLike | None = None,
 ) -> RewardTerms:
+    """Eq 10's terms. `electric_w` (the step's electric power) is l_e when the weights'
+    energy basis is electric; it must then be given."""
     l_s = comfort_violation_f(temp_c, low_c, high_c)
+    if w.energy_basis == "electric":
+        if electric_w is None:
+            raise ValueError("electric energy basis needs the step's electric power")
+        l_e = np.asarray(electric_w, dtype=float) / 1000.0
+    else:
+        l_e = energy_kw(coil_load_w)
     l_a_cfm, l_a_f = action_violation(wanted, applied)
     return RewardTerms(
         comfort=w.comfort * l_s,
         action=w.action_airflow * l_a_cfm + w.action_temp * l_a_f,
-        energy=w.energy * energy_kw(coil_load_w),
+        energy=w.energy * l_e,
         airflow=w.airflow * airflow_cfm(applied[0]),
         bonus=w.bonus * comfort_bonus(l_s, l_a_cfm, l_a_f),
         smoothness=w.smoothness * smoothness(action, prev_action),

@@ -244,22 +244,31 @@ def controller_evaluation(
             client.log_metrics({k: float(out[k]) for k in SCALARS})
             client.log_artifacts(out["report_dir"], "evaluation")
     context.log.info(
-        f"saving {out['saving_fraction']:.1%} at {out['agent_violation_ch_per_day']:.3f} degC*h/day "
-        f"(baseline {out['baseline_violation_ch_per_day']:.3f})"
+        f"electricity saving against G36 with its economizer {out['saving_fraction']:.1%} "
+        f"(rules alone {out['prior_rules_saving_fraction']:.1%}) at "
+        f"{out['agent_violation_ch_per_day']:.3f} degC*h/day (baseline "
+        f"{out['baseline_violation_ch_per_day']:.3f})"
     )
     metadata = {**{k: float(out[k]) for k in SCALARS}, "cached": cached}
     return dg.Output(out, metadata=metadata | {"report": dg.MetadataValue.md(md)})
 
 
+# electricity first: the headline saving is electric, against G36 with its economizer
 SCALARS = (
     "saving_fraction",
-    "saving_fraction_vs_economizer",
-    "agent_violation_ch_per_day",
-    "baseline_violation_ch_per_day",
-    "agent_coil_kwh",
-    "baseline_coil_kwh",
     "agent_electric_kwh",
     "baseline_electric_kwh",
+    "cost_saving_fraction",
+    "coil_saving_fraction",
+    "prior_rules_saving_fraction",
+    "agent_violation_ch_per_day",
+    "baseline_violation_ch_per_day",
+    "agent_worst_day_violation_ch",
+    "agent_peak_electric_kw",
+    "baseline_peak_electric_kw",
+    "agent_coil_kwh",
+    "baseline_coil_kwh",
+    "g36_no_economizer_electric_kwh",
 )
 
 

@@ -44,10 +44,13 @@ class DeployConfig(dg.Config):
 
 CLOSED_LOOP_CARD = (
     "saving_fraction",
-    "agent_violation_ch_per_day",
-    "baseline_violation_ch_per_day",
     "agent_electric_kwh",
     "baseline_electric_kwh",
+    "cost_saving_fraction",
+    "coil_saving_fraction",
+    "prior_rules_saving_fraction",
+    "agent_violation_ch_per_day",
+    "baseline_violation_ch_per_day",
 )
 
 

@@ -4,6 +4,7 @@ controller may become `production` is a function of those results alone (so an o
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -32,20 +33,35 @@ def consistency_gate(report: dict[str, Any], mae_threshold_c: float) -> GateResu
 def closed_loop_gate(
     evaluation: dict[str, Any], comfort_limit: float, min_saving: float
 ) -> GateResult:
+    """The comfort rule and the headline saving (electric, against G36 with its economizer).
+    A missing or non-finite figure fails: a gate that cannot read its number does not pass."""
     why = []
-    if evaluation["agent_violation_ch_per_day"] > comfort_limit:
+    violation = _number(evaluation, "agent_violation_ch_per_day")
+    saving = _number(evaluation, "saving_fraction")
+    if not math.isfinite(violation):
+        why.append("no finite agent_violation_ch_per_day in the evaluation")
+    elif violation > comfort_limit:
+        why.append(f"violation {violation:.3f} > {comfort_limit:.3f} degC*h/day")
+    if not math.isfinite(saving):
+        why.append("no finite saving_fraction in the evaluation")
+    elif saving < min_saving:
         why.append(
-            f"violation {evaluation['agent_violation_ch_per_day']:.3f} > {comfort_limit:.3f} degC*h/day"
+            f"electric saving against G36 with its economizer {saving:.1%} < {min_saving:.1%}"
         )
-    if evaluation["saving_fraction"] < min_saving:
-        why.append(f"saving {evaluation['saving_fraction']:.1%} < {min_saving:.1%}")
     nums = {
-        "saving_fraction": float(evaluation["saving_fraction"]),
-        "agent_violation_ch_per_day": float(evaluation["agent_violation_ch_per_day"]),
+        "saving_fraction": saving,
+        "agent_violation_ch_per_day": violation,
         "comfort_limit_ch_per_day": comfort_limit,
         "min_saving": min_saving,
     }
     return GateResult("closed_loop", not why, why, nums)
+
+
+def _number(d: dict[str, Any], key: str) -> float:
+    try:
+        return float(d[key])
+    except (KeyError, TypeError, ValueError):
+        return float("nan")
 
 
 def bundle_gate(checksum_ok: bool, onnx_max_abs_diff: float, shield_ok: bool) -> GateResult:

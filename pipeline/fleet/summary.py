@@ -19,6 +19,10 @@ COLUMNS = [
     "trv_ch",
     "wrong_sign_fraction",
     "saving_fraction",
+    "agent_electric_kwh",
+    "baseline_electric_kwh",
+    "coil_saving_fraction",
+    "prior_rules_saving_fraction",
     "agent_violation_ch_per_day",
     "baseline_violation_ch_per_day",
     "controller_candidate",
@@ -70,6 +74,10 @@ def fleet_table(sites: list[SiteResults]) -> pd.DataFrame:
                 "trv_ch": _get(s.report, "trv_ch"),
                 "wrong_sign_fraction": _get(s.report, "wrong_sign_fraction"),
                 "saving_fraction": _get(s.evaluation, "saving_fraction"),
+                "agent_electric_kwh": _get(s.evaluation, "agent_electric_kwh"),
+                "baseline_electric_kwh": _get(s.evaluation, "baseline_electric_kwh"),
+                "coil_saving_fraction": _get(s.evaluation, "coil_saving_fraction"),
+                "prior_rules_saving_fraction": _get(s.evaluation, "prior_rules_saving_fraction"),
                 "agent_violation_ch_per_day": _get(s.evaluation, "agent_violation_ch_per_day"),
                 "baseline_violation_ch_per_day": _get(
                     s.evaluation, "baseline_violation_ch_per_day"
@@ -90,7 +98,7 @@ def fleet_png(table: pd.DataFrame) -> bytes:
     panels = [
         ("measured_share", "measured share of 15-min steps", None),
         ("mae_c", "test MAE [degC]", None),
-        ("saving_fraction", "coil saving vs G36 baseline", 0.0),
+        ("saving_fraction", "electric saving vs G36 + economizer", 0.0),
         ("agent_violation_ch_per_day", "agent violation [degC h/day]", None),
     ]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.2))

@@ -34,19 +34,26 @@ class PriorSettings:
     cool_band_k: float = 0.5
     """... and reaches full output this much higher"""
     heat_above_low_k: float = 0.5
-    economizer_margin_k: float = 1.0
+    economizer_margin_k: float = 2.0
     """outdoor air this much below the zone counts as free cooling"""
     flush_margin_k: float = 2.0
     """night flushing needs the outdoor air this much below the zone"""
     flush_above_low_k: float = 0.8
     """pre-cool target of the flush: the occupied lower bound plus this"""
-    prestart_hours: float = 2.0
+    prestart_hours: float = 1.0
     """cool towards the coming occupied bound this long before occupancy"""
-    flush_airflow_fraction: float = 1.0
-    """night-flush airflow as a share of the maximum. Fan power goes with its cube: on the demo's
-    14 days the rules alone at 0.5 save 24.1 % of coil energy (26.5 % at 1.0) with half the fan
-    energy, 83.8 kWh electric against 99.2 (baseline 93.4); but the agent pulled towards them
-    reached only 0.196 degC*h/day of discomfort (the comfort rule: 0.10), so 1.0 stays"""
+    econ_airflow_fraction: float = 0.6
+    """the most airflow the occupied economizer and cooling use, as a share of the maximum"""
+    cool_stage: float = 0.7
+    """the cooling output at which the airflow reaches that share (above it: to the maximum)"""
+    flush_airflow_fraction: float = 0.5
+    """night-flush airflow as a share of the maximum.
+
+    Fan power goes with the cube of airflow, so free cooling at full airflow can cost more
+    electricity than the coil it spares. The airflow shares, the economizer margin and the
+    pre-start were chosen on the virtual office's train and validation days (2025-07-17 ..
+    08-06, never the test days), against Guideline 36 with its economizer: electric saving
+    -10.0 % with the earlier full-airflow rules, 8.5 % with these, at 0.039 degC*h/day."""
 
 
 def _hour(obs: np.ndarray) -> np.ndarray:
@@ -75,6 +82,7 @@ def prior_setpoints(
     high = np.where(soon, comfort.occupied_high_c, high)
     q_min = np.where(occupied, limits.supply_airflow_min_occupied_m3s, 0.0)
     q_max = limits.supply_airflow_max_m3s
+    q_cool = np.maximum(s.econ_airflow_fraction * q_max, q_min)
     t_lo, t_hi = limits.supply_temp_min_c, limits.supply_temp_max_c
     oa_min = np.where(occupied, limits.min_outdoor_airflow_m3s, 0.0)
 
@@ -83,10 +91,20 @@ def prior_setpoints(
     free = t_out < t - s.economizer_margin_k
 
     # cooling, economizer: airflow first (coil off), then the coil at full airflow
-    q_econ = q_min + np.minimum(2.0 * cool, 1.0) * (q_max - q_min)
+    # airflow in two stages: up to the economical share of the maximum, then (only when that
+    # cannot hold the zone) on to the maximum: fan power goes with the cube of airflow
+    def staged(x: np.ndarray) -> np.ndarray:
+        first = np.minimum(x / s.cool_stage, 1.0) * (q_cool - q_min)
+        return (
+            q_min
+            + first
+            + np.maximum(x - s.cool_stage, 0.0) / (1 - s.cool_stage) * (q_max - q_cool)
+        )
+
+    q_econ = staged(np.minimum(2.0 * cool, 1.0))
     t_econ = t_out - np.maximum(2.0 * cool - 1.0, 0.0) * np.maximum(t_out - t_lo, 0.0)
     # cooling, minimum outdoor air: airflow with the coil at its lowest supply temperature
-    q_mech = q_min + cool * (q_max - q_min)
+    q_mech = staged(cool)
     q_sup = np.where(free, q_econ, q_mech)
     q_out = np.where(free, q_econ, oa_min)
     t_sup = np.where(free, t_econ, t_lo)

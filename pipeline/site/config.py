@@ -156,6 +156,47 @@ class Actuators(_Strict):
     """the minimum outdoor air while occupied [m³/s]"""
 
 
+class PlantSettings(_Strict):
+    """The plant's electricity (`[plant]`): what the KPIs of record, the reward and the gate
+    count. Electric power = heating load / COP + cooling load / COP + fan power, and the fan's
+    power goes with the cube of airflow from its design point."""
+
+    cop_heating: float = Field(default=3.0, gt=0, allow_inf_nan=False)
+    """heat delivered per unit of electricity by the heating coil (a heat pump: 3)"""
+    cop_cooling: float = Field(default=3.0, gt=0, allow_inf_nan=False)
+    """heat removed per unit of electricity by the cooling coil and its chiller"""
+    fan_design_w: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    """fan power at the design airflow [W]; absent: 250 W per 0.28 m³/s of design airflow
+    (~500 Pa at 60 % efficiency, the reference office's fan)"""
+    fan_design_m3s: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    """the fan's design airflow [m³/s]; absent: `[actuators] supply_airflow_max_m3s`"""
+
+
+class TariffSettings(_Strict):
+    """What the electricity costs and emits (`[tariff]`): an energy price by hour, weekday and
+    season, a demand charge on each month's peak, and a CO₂ factor. The defaults are a
+    typical US commercial time-of-use rate, stated so the cost figures can be read."""
+
+    energy_price_per_kwh: float = Field(default=0.12, ge=0, allow_inf_nan=False)
+    """the off-peak energy price [currency/kWh]"""
+    peak_price_per_kwh: float = Field(default=0.20, ge=0, allow_inf_nan=False)
+    """the on-peak energy price [currency/kWh]"""
+    peak_start_hour: float = Field(default=12.0, ge=0, le=24)
+    """local hour the peak window starts"""
+    peak_end_hour: float = Field(default=18.0, ge=0, le=24)
+    """local hour the peak window ends"""
+    peak_weekdays_only: bool = True
+    """the peak window applies Monday to Friday only"""
+    peak_months: tuple[int, ...] = (6, 7, 8, 9)
+    """the months with a peak window (the summer season); other months are off-peak"""
+    demand_charge_per_kw: float = Field(default=15.0, ge=0, allow_inf_nan=False)
+    """charge per kW of each calendar month's highest 15-minute electric demand"""
+    co2_kg_per_kwh: float = Field(default=0.4, ge=0, allow_inf_nan=False)
+    """emissions per kWh of electricity [kg CO₂/kWh]"""
+    currency: str = "USD"
+    """the currency of the prices (a label)"""
+
+
 class ModelSettings(_Strict):
     """The zone model and its consistency gate."""
 
@@ -212,10 +253,12 @@ class ControlSettings(_Strict):
 
 class DeploySettings(_Strict):
     """The registry gate's closed-loop bar: the controller becomes `production` only with at
-    least this coil-energy saving against the baseline (and the comfort rule met)."""
+    least this electric saving against the baseline of record, Guideline 36 with its
+    economizer (and the comfort rule met)."""
 
-    min_saving: float = 0.0
-    """the least saving against the baseline for `production` (a fraction: 0.05 is 5 %)"""
+    min_saving: float = Field(default=0.05, allow_inf_nan=False)
+    """the least electric saving against Guideline 36 with its economizer for `production`
+    (a fraction: 0.05 is 5 %)"""
 
 
 class DriftSettings(_Strict):
@@ -247,6 +290,10 @@ class SiteConfig(_Strict):
     """`[comfort]`: comfort bounds by local time"""
     actuators: Actuators = Actuators()
     """`[actuators]`: the AHU's equipment bounds"""
+    plant: PlantSettings = PlantSettings()
+    """`[plant]`: COPs and the fan, for electricity"""
+    tariff: TariffSettings = TariffSettings()
+    """`[tariff]`: energy prices, demand charge and CO₂ factor"""
     model: ModelSettings = ModelSettings()
     """`[model]`: the zone model and its gate"""
     cleaning: Cleaning = Cleaning()
