@@ -224,7 +224,9 @@ def test_evaluation_days_never_overlap_training_episodes(env_zone) -> None:
     first_eval = first_test_day(spans, site.site.timezone)
     last_episode_day = max(dt.date.fromisoformat(d) for d in data.start_days())
     assert last_episode_day + dt.timedelta(days=EPISODE_STEPS // 96) <= first_eval
-    assert (data.starts + EPISODE_STEPS <= spans.val.stop).all()
+    assert (data.starts + EPISODE_STEPS <= spans.train.stop).all()
+    assert len(data.val_starts) and (data.val_starts >= spans.val.start).all()
+    assert (data.val_starts + EPISODE_STEPS <= spans.val.stop).all()
 
 
 # --- hybrid replay -----------------------------------------------------------------------

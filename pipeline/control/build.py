@@ -152,8 +152,15 @@ def build_agent(
         f"sac_agent: {cfg.timesteps} transitions in {cfg.num_envs} envs, {len(data.starts)} start days"
     )
     t0 = time.perf_counter()
-    agent, curve = train_agent(source, cfg, report=lambda row: report(_progress(row, cfg)))
+    agent, training = train_agent(source, cfg, report=lambda row: report(_progress(row, cfg)))
     seconds = time.perf_counter() - t0
+    report(f"sac_agent: torch threads {training.threads_why}")
+    if training.checkpoint:
+        c = training.checkpoint
+        report(
+            f"sac_agent: kept the checkpoint at {c['timesteps']} of {c['of']} transitions "
+            f"(held-out return {c['held_out_return']:.2f}, the best)"
+        )
     where.mkdir(parents=True, exist_ok=True)
     agent.save(where / "agent.zip")
 
@@ -169,9 +176,12 @@ def build_agent(
         key=key,
         config=cfg.to_dict(),
         reward_weights=source.weights.to_dict(),
-        curve=curve,
+        curve=training.curve,
         term_scales=scales,
         train_seconds=round(seconds, 1),
+        checkpoint=training.checkpoint,
+        threads=training.threads,
+        threads_why=training.threads_why,
     )
     meta.write_text(json.dumps(ref.to_dict(), indent=1, default=str))
     return ref
@@ -187,9 +197,12 @@ def remember_run(ref: AgentRef, run_id: str) -> AgentRef:
 
 def _progress(row: dict[str, Any], cfg: SacConfig) -> str:
     pct = 100.0 * row["timesteps"] / cfg.timesteps
+    held = row.get("held_out_return")
+    held_text = "" if held is None else f", held-out {held:.1f} (best at {row['best_timesteps']})"
     return (
         f"sac_agent: {row['timesteps']}/{cfg.timesteps} transitions ({pct:.0f} %), "
-        f"{row['updates']} updates, {row['seconds']:.0f} s, episode reward {row['episode_reward']:.1f}"
+        f"{row['updates']} updates, {row['seconds']:.0f} s, about {row['eta_seconds']:.0f} s "
+        f"left, episode reward {row['episode_reward']:.1f}{held_text}"
     )
 
 

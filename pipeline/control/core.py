@@ -127,10 +127,18 @@ class ZoneCore:
     def seed_rng(self, seed: int) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def reset(self) -> np.ndarray:
+    def reset(
+        self, starts: np.ndarray | None = None, members: np.ndarray | None = None
+    ) -> np.ndarray:
+        """New episodes: drawn start days and members, or the given ones (the held-out
+        evaluation runs every validation day on every member)."""
         d = self.data
-        self.starts = self.rng.choice(d.starts, size=self.num_envs)
-        self.member = self.rng.integers(len(self.steppers), size=self.num_envs)
+        if starts is None:
+            self.starts = self.rng.choice(d.starts, size=self.num_envs)
+            self.member = self.rng.integers(len(self.steppers), size=self.num_envs)
+        else:
+            assert members is not None and len(starts) == len(members) == self.num_envs
+            self.starts, self.member = np.asarray(starts), np.asarray(members)
         history = torch.from_numpy(d.history(self.starts))
         future = torch.from_numpy(d.episode_disturbances(self.starts))
         self.states: list[StepState] = [

@@ -1,16 +1,16 @@
 """What the environment replays: the clean table of one regime as arrays, the episode starts
-(local midnights of the train and validation spans), and the measured transitions of the train
-span for the hybrid replay buffer.
+(local midnights), and the measured transitions of the train span for the hybrid replay buffer.
 
 Episodes are `EPISODE_STEPS` (two days) long and start at local midnight. Each needs the
 encoder's `encoder_len` measured rows before it in the same segment (no regime change, no long
-gap) and must end inside the validation span, so no episode touches the test span that the
-closed-loop evaluation uses.
+gap). Training episodes lie in the train span; the held-out episodes that choose which
+checkpoint ships lie in the validation span (their history may reach back into the train
+span). No episode touches the test span that the closed-loop evaluation uses.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -34,10 +34,12 @@ class EpisodeData:
     features: np.ndarray  # (R, len(FEATURES)) physical units
     local_hour: np.ndarray  # (R,) hours on the site's wall clock
     ts_utc: pd.DatetimeIndex
-    starts: np.ndarray  # rows where an episode may start
+    starts: np.ndarray  # rows where a training episode may start (train span)
     air_side: np.ndarray  # (R, 3) logged Q_sup, Q_out, T_sup (NaN where not logged)
     encoder_len: int
     spans: Spans
+    val_starts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """rows where a held-out episode starts (validation span): they choose the checkpoint"""
 
     @property
     def disturbances(self) -> np.ndarray:
@@ -75,14 +77,21 @@ def local_hours(ts_utc: pd.DatetimeIndex, tz: str) -> np.ndarray:
 
 
 def episode_starts(
-    clean: pd.DataFrame, spans: Spans, hours: np.ndarray, encoder_len: int, steps: int
+    clean: pd.DataFrame,
+    spans: Spans,
+    hours: np.ndarray,
+    encoder_len: int,
+    steps: int,
+    span: str = "train",
 ) -> np.ndarray:
-    """Local midnights whose history and whole episode lie in one segment inside train..val."""
+    """Local midnights whose history and whole episode lie in one segment, the episode inside
+    `span` ("train" or "val")."""
     seg = segment_ids(clean)
     rows = np.arange(len(clean))
     first, last = rows - encoder_len + 1, rows + steps
     ok = np.isclose(hours, 0.0) & (first >= 0) & (last < len(clean))
-    ok &= (rows >= spans.train.start) & (last <= spans.val.stop)
+    inside = getattr(spans, span)
+    ok &= (rows >= inside.start) & (last <= inside.stop) & (first >= spans.train.start)
     ok[ok] &= (seg[first[ok]] == seg[rows[ok]]) & (seg[last[ok]] == seg[rows[ok]])
     ok[ok] &= seg[rows[ok]] >= 0
     return rows[ok]
@@ -97,8 +106,9 @@ def episode_data(
     if len(starts) == 0:
         raise ValueError(
             "no episode fits: need local midnights with a day of history and two days of data "
-            f"before the end of the validation span ({spans.val.stop_ts})"
+            f"before the end of the train span ({spans.train.stop_ts})"
         )
+    val_starts = episode_starts(clean, spans, hours, encoder_len, EPISODE_STEPS, span="val")
     air = np.stack(
         [clean[c].to_numpy(float) if c in clean else np.full(len(clean), np.nan) for c in AIR_SIDE],
         axis=-1,
@@ -112,6 +122,7 @@ def episode_data(
         air_side=air,
         encoder_len=encoder_len,
         spans=spans,
+        val_starts=val_starts,
     )
 
 

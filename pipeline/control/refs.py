@@ -41,12 +41,16 @@ class AgentRef:
     path: str
     key: str
     config: dict[str, Any]
-    reward_weights: dict[str, float]
+    reward_weights: dict[str, Any]
     curve: list[dict[str, Any]]
     term_scales: dict[str, dict[str, float]]
     train_seconds: float
     mlflow_run_id: str = ""
     cached: bool = False
+    # the checkpoint that shipped: the best on the held-out (validation-day) episodes
+    checkpoint: dict[str, Any] | None = None
+    threads: int = 0
+    threads_why: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

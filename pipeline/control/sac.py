@@ -7,6 +7,7 @@ counts vector steps (N transitions each) and `gradient_steps` the updates per ve
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -20,6 +21,7 @@ from pipeline.control.envs import EnvSource, ZoneVecEnv
 from pipeline.control.episodes import EPISODE_STEPS, measured_transitions
 from pipeline.control.prior_sac import PriorFn, PriorSAC
 from pipeline.control.replay import HybridReplayBuffer
+from pipeline.control.threads import threads_for
 from pipeline.hvac.prior_policy import prior_action
 
 
@@ -29,8 +31,13 @@ class SacConfig:
     the 10-minute demo budget on 2 cores, and are stated: lr 3e-4 (not 1e-4) and batch 1024 (not
     2048), which learned the same task in fewer updates in our runs (see the control notes)."""
 
-    timesteps: int = 300_000
-    """transitions to collect, all envs together"""
+    timesteps: int = 120_000
+    """transitions to collect, all envs together. The held-out return peaked near 50k in the
+    300k runs of the earlier demo and fell after; the checkpoint that ships is the best on
+    the held-out episodes (`eval_every`), so a longer run can only match it, at more cost"""
+    eval_every: int = 10_000
+    """transitions between evaluations of the deterministic policy on the held-out episodes
+    (every validation-span start day on every ensemble member); the best one is kept"""
     num_envs: int = 64
     """zones stepped together (one batched model call per vector step)"""
     hidden: int = 128
@@ -72,21 +79,51 @@ class SacConfig:
     """std of the Gaussian noise on the prior's actions during the warm-up"""
     seed: int = 0
     threads: int = 2
+    """torch threads at most; fewer when other work keeps cores busy (`control/threads.py`);
+    0: every core"""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-class Progress(BaseCallback):
-    """Calls `report(dict)` every `every` transitions and at the end: steps, reward, updates."""
+def held_out_return(policy: Callable[[np.ndarray], np.ndarray], source: EnvSource) -> float:
+    """Mean return of the deterministic `policy` over the held-out episodes: every
+    validation-span start day on every ensemble member, the same reward as in training. NaN
+    when the validation span holds no episode."""
+    starts = source.data.val_starts
+    if len(starts) == 0:
+        return float("nan")
+    members = np.arange(len(source.bundles))
+    core = source.core(len(starts) * len(members))
+    obs = core.reset(np.repeat(starts, len(members)), np.tile(members, len(starts)))
+    total = np.zeros(core.num_envs)
+    for _ in range(EPISODE_STEPS):
+        out = core.step(policy(obs))
+        total += out.reward
+        obs = out.obs
+    return float(total.mean())
 
-    def __init__(self, report: Callable[[dict[str, Any]], None], every: int) -> None:
+
+class Progress(BaseCallback):
+    """Every `every` transitions and at the end: the training reward, the held-out return of
+    the deterministic policy, the best checkpoint so far (its weights kept), and the time left
+    at the rate so far; `report(row)` is called with each row."""
+
+    def __init__(
+        self,
+        report: Callable[[dict[str, Any]], None],
+        every: int,
+        source: EnvSource | None = None,
+        total: int = 0,
+    ) -> None:
         super().__init__()
         self.report, self.every, self.next_at = report, every, every
+        self.source, self.total = source, total
         self.t0 = time.perf_counter()
         self.curve: list[dict[str, Any]] = []
         self._sum = np.zeros(1)
         self._n = 0
+        self.best: tuple[float, int, dict[str, Any]] | None = None  # (return, step, weights)
 
     def _on_step(self) -> bool:
         self._sum[0] += float(np.mean(self.locals["rewards"]))
@@ -100,16 +137,45 @@ class Progress(BaseCallback):
         if self._n:  # the steps since the last report, so even a short run has a curve
             self._record()
 
+    def _held_out(self) -> float | None:
+        if self.source is None or self.num_timesteps < getattr(self.model, "learning_starts", 0):
+            return None
+        model = self.model
+
+        def policy(obs: np.ndarray) -> np.ndarray:
+            return model.predict(obs, deterministic=True)[0]
+
+        value = held_out_return(policy, self.source)
+        if np.isfinite(value) and (self.best is None or value > self.best[0]):
+            weights = copy.deepcopy(self.model.policy.state_dict())
+            self.best = (value, int(self.num_timesteps), weights)
+        return value
+
+    def restore_best(self) -> dict[str, Any] | None:
+        """Load the best checkpoint's weights into the agent; what was chosen, or None."""
+        if self.best is None:
+            return None
+        value, step, weights = self.best
+        self.model.policy.load_state_dict(weights)
+        return {"timesteps": step, "held_out_return": value, "of": int(self.num_timesteps)}
+
     def _record(self) -> None:
         core = self.training_env.core  # type: ignore[attr-defined]
         mean = float(self._sum[0] / max(self._n, 1))
+        seconds = time.perf_counter() - self.t0
+        held_out = self._held_out()
+        left = max(self.total - self.num_timesteps, 0)
         row = {
             "timesteps": int(self.num_timesteps),
-            "seconds": round(time.perf_counter() - self.t0, 1),
+            "seconds": round(seconds, 1),
+            "eta_seconds": round(seconds / max(self.num_timesteps, 1) * left, 0),
             "mean_step_reward": mean,
             "episode_reward": mean * EPISODE_STEPS,
+            "held_out_return": held_out,
+            "best_timesteps": self.best[1] if self.best else None,
             "updates": int(self.model._n_updates),
             "episode_starts": int(len(core.data.starts)),
+            "held_out_episodes": int(len(core.data.val_starts) * len(core.steppers)),
         }
         self.curve.append(row)
         self.report(row)
@@ -164,19 +230,33 @@ def prior_fn(source: EnvSource, name: str) -> PriorFn | None:
     return rules
 
 
+@dataclass(frozen=True)
+class Training:
+    """What `train_agent` returns beside the agent: its curve, the checkpoint that was kept
+    (None: the last; no held-out episode), and the threads it ran on, with the rule's why."""
+
+    curve: list[dict[str, Any]]
+    checkpoint: dict[str, Any] | None
+    threads: int
+    threads_why: str
+
+
 def train_agent(
     source: EnvSource,
     cfg: SacConfig,
     report: Callable[[dict[str, Any]], None] = lambda row: None,
-    every: int = 20_000,
-) -> tuple[PriorSAC, list[dict[str, Any]]]:
-    """Train SAC in the model; returns the agent and its learning curve."""
+    every: int | None = None,
+) -> tuple[PriorSAC, Training]:
+    """Train SAC in the model; the agent returned holds the best checkpoint on the held-out
+    episodes (evaluated every `every` transitions, default `cfg.eval_every`)."""
+    threads, why = threads_for(cfg.threads)
     prev = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(threads)
     try:
         agent, _ = make_agent(source, cfg)
-        progress = Progress(report, every)
+        progress = Progress(report, every or cfg.eval_every, source, cfg.timesteps)
         agent.learn(total_timesteps=cfg.timesteps, callback=progress)
+        chosen = progress.restore_best()
     finally:
         torch.set_num_threads(prev)
-    return agent, progress.curve
+    return agent, Training(progress.curve, chosen, threads, why)

@@ -102,7 +102,8 @@ class AgentConfig(dg.Config):
     prior: str | None = None  # "rules" (the default) or "none": plain SAC
     prior_weight: float | None = None
     prior_noise: float | None = None
-    threads: int | None = None  # torch threads (default 2; 1 when runs share the cores)
+    threads: int | None = None  # torch threads at most (default 2; fewer when cores are busy)
+    eval_every: int | None = None  # transitions between held-out evaluations
     seed: int = 0
 
 
@@ -122,10 +123,21 @@ def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: st
             {"pimodnn_versions": ",".join(ens.model_versions), "ensemble_seeds": str(ens.seeds)}
         )
         for row in ref.curve:
+            metrics = {
+                "charts/episode_reward": row["episode_reward"],
+                "charts/updates": row["updates"],
+            }
+            if row.get("held_out_return") is not None:
+                metrics["charts/held_out_return"] = row["held_out_return"]
+            client.log_metrics(metrics, step=row["timesteps"])
+        if ref.checkpoint:
             client.log_metrics(
-                {"charts/episode_reward": row["episode_reward"], "charts/updates": row["updates"]},
-                step=row["timesteps"],
+                {
+                    "checkpoint/timesteps": ref.checkpoint["timesteps"],
+                    "checkpoint/held_out_return": ref.checkpoint["held_out_return"],
+                }
             )
+        client.log_params({"sac.threads_used": ref.threads})
         for who, scales in ref.term_scales.items():
             client.log_metrics({f"reward_scale/{who}/{t}": v for t, v in scales.items()})
         client.log_artifact(ref.path, artifact_path="agent")
@@ -138,8 +150,9 @@ def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: st
     op_tags=HEAVY_OP,
     kinds={"pytorch", "mlflow"},
     description="Soft Actor-Critic (stable-baselines3) trained inside the PI-ModNN ensemble: "
-    "192-step episodes from local midnights of the train and validation spans, hybrid replay "
-    "with the measured transitions, an uncertainty penalty on the members' spread.",
+    "192-step episodes from local midnights of the train span, hybrid replay with the measured "
+    "transitions, an uncertainty penalty on the members' spread; the checkpoint kept is the "
+    "best on held-out episodes of the validation span.",
 )
 def sac_agent(
     context: dg.AssetExecutionContext,
@@ -175,6 +188,9 @@ def sac_agent(
             "cached": ref.cached,
             "train_seconds": ref.train_seconds,
             "timesteps": cfg.timesteps,
+            "checkpoint_timesteps": (ref.checkpoint or {}).get("timesteps"),
+            "checkpoint_held_out_return": (ref.checkpoint or {}).get("held_out_return"),
+            "torch_threads": ref.threads_why,
             "mlflow_run_id": ref.mlflow_run_id,
             "reward_term_scales": dg.MetadataValue.md(_table(scales)),
             "learning_curve": dg.MetadataValue.md(plots.markdown_image(_curve_png(ref), "curve")),
@@ -189,10 +205,28 @@ def _table(rows: list[dict[str, Any]]) -> str:
 
 
 def _curve_png(ref: AgentRef) -> bytes:
-    fig, ax = plots.figure(7, 2.6)
-    ax[0, 0].plot([r["timesteps"] for r in ref.curve], [r["episode_reward"] for r in ref.curve])
+    """Training reward and held-out return per evaluation, the shipped checkpoint marked."""
+    fig, ax = plots.figure(7, 2.8)
+    x = [r["timesteps"] for r in ref.curve]
+    ax[0, 0].plot(x, [r["episode_reward"] for r in ref.curve], label="training episodes")
+    held = [
+        (r["timesteps"], r["held_out_return"])
+        for r in ref.curve
+        if r.get("held_out_return") is not None
+    ]
+    if held:
+        ax[0, 0].plot(
+            *zip(*held, strict=True), marker="o", ms=3, label="held-out (validation days)"
+        )
+    if ref.checkpoint:
+        c = ref.checkpoint
+        ax[0, 0].axvline(c["timesteps"], color="k", ls="--", lw=0.8)
+        ax[0, 0].annotate(
+            f"shipped: {c['timesteps']:,}", (c["timesteps"], c["held_out_return"]), fontsize=7
+        )
     ax[0, 0].set_xlabel("transitions")
-    ax[0, 0].set_ylabel("episode reward (192 steps)")
+    ax[0, 0].set_ylabel("return per 192-step episode")
+    ax[0, 0].legend(fontsize=7)
     return plots.png_bytes(fig)
 
 
