@@ -8,6 +8,8 @@ theme:
   features:
     - navigation.sections
     - content.code.copy
+extra_css:
+  - stylesheets/extra.css
 hooks:
   - docs/hooks/reference.py
 markdown_extensions:

@@ -15,7 +15,7 @@ outdoor temperature leaves the training days' range are reported apart (`general
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,7 @@ import pandas as pd
 import torch
 
 from pipeline.constants import STEPS_PER_DAY
+from pipeline.control.mpc import MpcController, MpcSettings
 from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
@@ -40,7 +41,7 @@ from pipeline.virtual_site.simulate import run_closed_loop
 
 # "baseline" is Guideline 36 with its economizer (differential dry-bulb with its high limit),
 # the reference a controls engineer accepts; the economizer-off sequence is reported beside it
-CONTROLLERS = ("agent", "baseline", "g36_no_economizer", "prior_rules")
+CONTROLLERS = ("agent", "baseline", "g36_no_economizer", "prior_rules", "mpc")
 KPI_KEYS = (
     "electric_kwh",
     "cost",
@@ -241,8 +242,11 @@ def evaluate_agent(
     site: SiteConfig,
     plan: EvaluationPlan,
     train_range_c: tuple[float, float],
+    ensemble: list[ModelBundle] | None = None,
+    mpc: MpcSettings | None = None,
 ) -> dict[str, Any]:
-    """The evaluate-controller JSON contract (see the README)."""
+    """The evaluate-controller JSON contract (docs/control.md). With `ensemble`, the
+    model-predictive peer (`control/mpc.py`, over those members) runs as one more row."""
     controllers: dict[str, Any] = {
         "agent": lambda: PolicyController(policy, site.comfort, site.actuators)
     }
@@ -250,7 +254,13 @@ def evaluate_agent(
     controllers["prior_rules"] = lambda: PolicyController(
         lambda obs: prior_action(obs, site.comfort, site.actuators), site.comfort, site.actuators
     )
-    runs = {name: run_on_site(make(), site, plan) for name, make in controllers.items()}
+    runs: dict[str, pd.DataFrame] = {}
+    mpc_seconds = None
+    if ensemble:
+        mpc_controller = MpcController(ensemble, site, clean, mpc)
+        runs["mpc"] = run_on_site(mpc_controller, site, plan)
+        mpc_seconds = mpc_controller.seconds_per_decision()
+    runs |= {name: run_on_site(make(), site, plan) for name, make in controllers.items()}
     k = {name: kpis(df, site) for name, df in runs.items()}
     history = history_before(clean, plan.start, site.site.timezone, bundle.config.encoder_len)
     in_model = {
@@ -260,7 +270,18 @@ def evaluate_agent(
     }
     r, a, b, n = k["prior_rules"], k["agent"], k["baseline"], k["g36_no_economizer"]
     p = plant(site)
-    return {
+    peer: dict[str, Any] = {}
+    if "mpc" in k:
+        m = k["mpc"]
+        peer = {
+            "mpc_saving_fraction": _saving(m["electric_kwh"], b["electric_kwh"]),
+            "mpc_electric_kwh": m["electric_kwh"],
+            "mpc_violation_ch_per_day": m["comfort_violation_ch_per_day"],
+            "mpc_seconds_per_decision": round(float(mpc_seconds or 0.0), 4),
+            "mpc_settings": asdict(mpc or MpcSettings()),
+            "saving_fraction_vs_mpc": _saving(a["electric_kwh"], m["electric_kwh"]),
+        }
+    return peer | {
         "days": plan.days,
         "dates": plan.dates,
         # the headline: electricity against Guideline 36 with its economizer

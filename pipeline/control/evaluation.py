@@ -83,13 +83,15 @@ def evaluate_state(
     if cached.exists():  # the same agent on the same days: the same closed loop
         out = json.loads(cached.read_text())
         return out, report_markdown(out), True
+    members = [load_bundle(d) for d in ensemble.bundle_dirs]
     out = evaluate_agent(
         load_policy(agent),
-        load_bundle(ensemble.bundle_dirs[0]),
+        members[0],
         clean,
         site,
         plan,
         training_range(clean, rw),
+        ensemble=members,
     )
     out["comfort_limit_ch_per_day"] = comfort_limit(out, site)
     out |= comfort_days(out)
@@ -121,6 +123,7 @@ ROWS = (
     ("baseline", "G36 + economizer (baseline)", "tab:gray"),
     ("g36_no_economizer", "G36, economizer off", "tab:olive"),
     ("prior_rules", "rules alone", "tab:blue"),
+    ("mpc", "MPC (CEM, 6 h)", "tab:green"),
     ("agent", "agent", "tab:red"),
 )
 
@@ -177,6 +180,17 @@ def report_markdown(out: dict[str, Any]) -> str:
             f"- the rules the actor was regularised towards, alone: "
             f"{out['prior_rules_saving_fraction']:.1%} at {out['prior_rules_violation_ch_per_day']:.3f} "
             f"°C·h/day (the agent against them: {out['saving_fraction_vs_prior_rules']:.1%})",
+            *(
+                [
+                    f"- the model-predictive peer (cross-entropy MPC over the same ensemble, "
+                    f"{out['mpc_settings']['horizon'] // 4} h horizon, perfect forecasts): "
+                    f"{out['mpc_saving_fraction']:.1%} at {out['mpc_violation_ch_per_day']:.3f} "
+                    f"°C·h/day, {out['mpc_seconds_per_decision'] * 1000:.0f} ms per decision "
+                    f"(the agent against it: {out['saving_fraction_vs_mpc']:.1%})"
+                ]
+                if "mpc_saving_fraction" in out
+                else []
+            ),
             f"- comfort: agent {out['agent_violation_ch_per_day']:.3f} °C·h/day, limit "
             f"{limit:.3f} (max of the baseline's and the site's rule); worst day "
             f"{out.get('agent_worst_day', '')} at {out.get('agent_worst_day_violation_ch', 0.0):.3f}; "
