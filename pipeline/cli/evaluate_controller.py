@@ -36,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"thermopilot evaluate-controller: {e}", file=sys.stderr)
         return 1
     ev = out["values"]["controller_evaluation"]
-    ev = {**ev, "checks": {k: v for k, v in out["checks"].items() if k == "agent_keeps_comfort"}}
+    wanted = ("agent_keeps_comfort", "agent_saves_electricity")
+    ev = {**ev, "checks": {k: v for k, v in out["checks"].items() if k in wanted}}
     print(
         f"{ev['days']} days from {ev['dates'][0]}: electricity {ev['agent_electric_kwh']:.1f} kWh "
         f"vs {ev['baseline_electric_kwh']:.1f} for G36 with its economizer (saving "

@@ -15,6 +15,8 @@ outdoor temperature leaves the training days' range are reported apart (`general
 from __future__ import annotations
 
 import datetime as dt
+import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -244,6 +246,7 @@ def evaluate_agent(
     train_range_c: tuple[float, float],
     ensemble: list[ModelBundle] | None = None,
     mpc: MpcSettings | None = None,
+    report: Callable[[str], None] = lambda line: None,
 ) -> dict[str, Any]:
     """The evaluate-controller JSON contract (docs/control.md). With `ensemble`, the
     model-predictive peer (`control/mpc.py`, over those members) runs as one more row."""
@@ -256,11 +259,21 @@ def evaluate_agent(
     )
     runs: dict[str, pd.DataFrame] = {}
     mpc_seconds = None
+    t0, total = time.perf_counter(), len(controllers) + bool(ensemble)
     if ensemble:
+        report(f"closed loop: mpc on the site, {plan.days} days (1/{total}; the slowest)")
         mpc_controller = MpcController(ensemble, site, clean, mpc)
         runs["mpc"] = run_on_site(mpc_controller, site, plan)
         mpc_seconds = mpc_controller.seconds_per_decision()
-    runs |= {name: run_on_site(make(), site, plan) for name, make in controllers.items()}
+    t1 = time.perf_counter()  # the rule-based and policy runs take about as long each
+    for done, (name, make) in enumerate(controllers.items()):
+        left = (time.perf_counter() - t1) / done * (len(controllers) - done) if done else None
+        report(
+            f"closed loop: {name} on the site ({len(runs) + 1}/{total}, "
+            f"{time.perf_counter() - t0:.0f} s so far"
+            + (f", about {left:.0f} s left)" if left is not None else ")")
+        )
+        runs[name] = run_on_site(make(), site, plan)
     k = {name: kpis(df, site) for name, df in runs.items()}
     history = history_before(clean, plan.start, site.site.timezone, bundle.config.encoder_len)
     in_model = {

@@ -58,6 +58,7 @@ def evaluate_state(
     weather: str,
     out_dir: Path,
     fleet_site: Any = None,
+    report: Any = None,
 ) -> tuple[dict[str, Any], str, bool]:
     """(the evaluation JSON, its report page, whether it came from the cache). `fleet_site`
     (a virtual_site.fleet.FleetSite): run that building, in its climate, with its gains."""
@@ -92,6 +93,7 @@ def evaluate_state(
         plan,
         training_range(clean, rw),
         ensemble=members,
+        report=report or (lambda line: None),
     )
     out["comfort_limit_ch_per_day"] = comfort_limit(out, site)
     out |= comfort_days(out)

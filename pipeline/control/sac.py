@@ -73,8 +73,12 @@ class SacConfig:
     prior: str = "rules"
     """policy the actor is regularised towards (`control/prior_sac.py`): `rules` (economizer,
     night flushing, cooling near the upper bound: `hvac/prior_policy.py`) or `none` (plain SAC)"""
-    prior_weight: float = 0.4
-    """w of the actor's pull towards the prior (the Q term is normalised to O(1)); 0: none"""
+    prior_weight: float = 2.0
+    """w of the actor's pull towards the prior (the Q term is normalised to O(1)); 0: none.
+    Chosen on the virtual office's 7 validation days in closed loop on EnergyPlus (never the
+    test days), electric saving against G36 with its economizer at degC*h/day: 0.4 -> 1.0 %
+    at 0.012, 1.0 -> 3.1 % at 0.000, 2.0 -> 3.9 % at 0.000, 4.0 -> 1.3 % at 0.009 (the
+    rules alone 3.1 % at 0.042; margin_c 0.5 at w 0.4: 0.2 %; 0.4 at w 1.0: 2.4 %)"""
     prior_noise: float = 0.3
     """std of the Gaussian noise on the prior's actions during the warm-up"""
     seed: int = 0

@@ -269,6 +269,7 @@ def controller_evaluation(
         config.weather,
         _control_dir(regime_windows.site, "evaluation"),
         fleet_site=fleet_spec(site.path(cfg.site.name), cfg.site.name),
+        report=context.log.info,
     )
     if cached:
         context.log.info(f"controller_evaluation: cached ({out['report_dir']})")
@@ -306,9 +307,11 @@ SCALARS = (
 )
 
 
+# Neither check blocks: a controller that fails one is still bundled and registered, as a
+# candidate whose tags and description say why (the registry gate reads the same numbers);
+# stopping the chain would leave the operator no bundle to inspect and no recorded reason.
 @dg.asset_check(
     asset=controller_evaluation,
-    blocking=True,
     description="Comfort rule: the agent's violation is at most max(baseline, [control] "
     "max_violation_ch_per_day) degC*h/day on the held-out days.",
 )
@@ -327,4 +330,27 @@ def agent_keeps_comfort(
     )
 
 
-CONTROL_CHECKS = [agent_keeps_comfort]
+@dg.asset_check(
+    asset=controller_evaluation,
+    description="Energy: the agent's electricity saving against Guideline 36 with its "
+    "economizer is at least [deploy] min_saving on the held-out days.",
+)
+def agent_saves_electricity(
+    context: dg.AssetCheckExecutionContext,
+    controller_evaluation: dict[str, Any],
+    site: SiteResource,
+) -> dg.AssetCheckResult:
+    bar = site.load(context.partition_key).deploy.min_saving
+    saving = float(controller_evaluation.get("saving_fraction", float("nan")))
+    return dg.AssetCheckResult(
+        passed=bool(saving >= bar),
+        metadata={
+            "electric_saving_pct": round(100 * saving, 1),
+            "min_saving_pct": round(100 * bar, 1),
+            "agent_electric_kwh": float(controller_evaluation["agent_electric_kwh"]),
+            "baseline_electric_kwh": float(controller_evaluation["baseline_electric_kwh"]),
+        },
+    )
+
+
+CONTROL_CHECKS = [agent_keeps_comfort, agent_saves_electricity]
