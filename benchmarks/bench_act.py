@@ -35,18 +35,9 @@ GOOD = {
 
 
 def make_bundle_here(folder: Path) -> Path:
-    from pipeline.control.envs import EnvSource
-    from pipeline.control.sac import SacConfig, make_agent
-    from pipeline.deploy.bundle import make_bundle
-    from tests.control_fixtures import zone
+    from tests.control_fixtures import small_bundle
 
-    site, _, _, data, bundles = zone(members=1)
-    agent, _ = make_agent(
-        EnvSource(data, bundles), SacConfig(num_envs=4, learning_starts=64, batch_size=64)
-    )
-    agent.learn(256)
-    make_bundle(agent, site, {"note": "benchmark"}, folder)
-    return folder
+    return small_bundle(folder)
 
 
 def time_calls(controller, obs: dict, n: int) -> np.ndarray:

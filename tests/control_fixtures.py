@@ -3,6 +3,8 @@ a (randomised, constrained) PI-ModNN. Real parts, small data."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import torch
@@ -70,3 +72,19 @@ def zone(
     spans = split_spans(clean, 10, 4, 4)
     data = episode_data(clean, spans, site)
     return site, clean, spans, data, [bundle(clean, spans, s) for s in range(members)]
+
+
+def small_bundle(folder: Path) -> Path:
+    """A controller bundle of a briefly trained agent on the synthetic zone, in `folder`
+    (for what needs a real bundle but not a good one: the docs' examples, bench_act)."""
+    from pipeline.control.envs import EnvSource
+    from pipeline.control.sac import SacConfig, make_agent
+    from pipeline.deploy.bundle import make_bundle
+
+    site, _, _, data, bundles = zone(members=1)
+    agent, _ = make_agent(
+        EnvSource(data, bundles), SacConfig(num_envs=4, learning_starts=64, batch_size=64)
+    )
+    agent.learn(256)
+    make_bundle(agent, site, {"note": "a small bundle for tests and benchmarks"}, folder)
+    return folder

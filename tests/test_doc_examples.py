@@ -78,17 +78,9 @@ def workdir(tmp_path: Path) -> Path:
 
 
 def _bundle_at(where: Path) -> None:
-    from pipeline.control.envs import EnvSource
-    from pipeline.control.sac import SacConfig, make_agent
-    from pipeline.deploy.bundle import make_bundle
-    from tests.control_fixtures import zone
+    from tests.control_fixtures import small_bundle
 
-    site, _, _, data, bundles = zone(members=1)
-    agent, _ = make_agent(
-        EnvSource(data, bundles), SacConfig(num_envs=4, learning_starts=64, batch_size=64)
-    )
-    agent.learn(256)
-    make_bundle(agent, site, {"note": "doc example"}, where)
+    small_bundle(where)
 
 
 def _run(line: str, cwd: Path, state: Path) -> subprocess.CompletedProcess[str]:
