@@ -26,6 +26,7 @@ import torch
 
 from pipeline.constants import STEPS_PER_DAY
 from pipeline.control.mpc import MpcController, MpcSettings
+from pipeline.control.threads import threads_for
 from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
@@ -261,9 +262,16 @@ def evaluate_agent(
     mpc_seconds = None
     t0, total = time.perf_counter(), len(controllers) + bool(ensemble)
     if ensemble:
-        report(f"closed loop: mpc on the site, {plan.days} days (1/{total}; the slowest)")
-        mpc_controller = MpcController(ensemble, site, clean, mpc)
-        runs["mpc"] = run_on_site(mpc_controller, site, plan)
+        # small batched model calls: the thread rule of training (control/threads.py)
+        threads, why = threads_for(2)
+        report(f"closed loop: mpc on the site, {plan.days} days (1/{total}; torch threads {why})")
+        prev = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            mpc_controller = MpcController(ensemble, site, clean, mpc)
+            runs["mpc"] = run_on_site(mpc_controller, site, plan)
+        finally:
+            torch.set_num_threads(prev)
         mpc_seconds = mpc_controller.seconds_per_decision()
     t1 = time.perf_counter()  # the rule-based and policy runs take about as long each
     for done, (name, make) in enumerate(controllers.items()):
