@@ -277,3 +277,17 @@ def test_measured_transitions_skip_steps_whose_next_weather_is_missing(env_zone)
     measured = measured_transitions(holed, R.DEFAULT)
     for v in (measured.obs, measured.actions, measured.rewards, measured.next_obs):
         assert np.isfinite(v).all()
+
+
+def test_the_thread_rule_stays_within_its_bounds_and_restores_torch() -> None:
+    import torch
+
+    from pipeline.control.threads import threads_for, torch_threads
+
+    for asked in (1, 2, 0):
+        n, why = threads_for(asked, sample_s=0.05)
+        assert 1 <= n <= (asked or n) and str(n) in why
+    before = torch.get_num_threads()
+    with torch_threads(1) as (n, _):
+        assert torch.get_num_threads() == n == 1
+    assert torch.get_num_threads() == before

@@ -7,7 +7,8 @@ KPIs come from `virtual_site.report` (one definition), in BOPTEST's spirit: elec
 (coil over the site's COPs plus the cube-law fan, `[plant]`), cost (`[tariff]`: time-of-use
 energy and the monthly demand charge), CO2, peak electric demand, comfort violation
 (degC*h/day; discomfort in K*h, BOPTEST's tdis), coil energy and fan energy, and the
-smoothness of the actions. The headline `saving_fraction` is 1 - agent/baseline electric kWh. The same
+smoothness of the actions. The headline `saving_fraction` is 1 - agent/baseline electric
+kWh. The same
 controllers also run inside the learned model over the same days (`model_gap`), and days whose
 outdoor temperature leaves the training days' range are reported apart (`generalisation`).
 """
@@ -26,7 +27,7 @@ import torch
 
 from pipeline.constants import STEPS_PER_DAY
 from pipeline.control.mpc import MpcController, MpcSettings
-from pipeline.control.threads import threads_for
+from pipeline.control.threads import torch_threads
 from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import AhuAction, Controller, SiteObservation, air_side
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
@@ -263,15 +264,10 @@ def evaluate_agent(
     t0, total = time.perf_counter(), len(controllers) + bool(ensemble)
     if ensemble:
         # small batched model calls: the thread rule of training (control/threads.py)
-        threads, why = threads_for(2)
-        report(f"closed loop: mpc on the site, {plan.days} days (1/{total}; torch threads {why})")
-        prev = torch.get_num_threads()
-        torch.set_num_threads(threads)
-        try:
+        with torch_threads(2) as (_, why):
+            report(f"closed loop: mpc on the site, {plan.days} days (1/{total}; threads {why})")
             mpc_controller = MpcController(ensemble, site, clean, mpc)
             runs["mpc"] = run_on_site(mpc_controller, site, plan)
-        finally:
-            torch.set_num_threads(prev)
         mpc_seconds = mpc_controller.seconds_per_decision()
     t1 = time.perf_counter()  # the rule-based and policy runs take about as long each
     for done, (name, make) in enumerate(controllers.items()):

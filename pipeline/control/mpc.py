@@ -79,10 +79,8 @@ class MpcController:
         self.encoder_len = bundles[0].config.encoder_len
         self.ts = pd.DatetimeIndex(pd.to_datetime(clean["ts_utc"], utc=True))
         self.features = clean[list(FEATURES)].to_numpy(float)
-        self.hours = (
-            self.ts.tz_convert(site.site.timezone).hour.to_numpy(float)
-            + self.ts.tz_convert(site.site.timezone).minute.to_numpy(float) / 60.0
-        )
+        local = self.ts.tz_convert(site.site.timezone)
+        self.hours = local.hour.to_numpy(float) + local.minute.to_numpy(float) / 60.0
         self.rng = np.random.default_rng(self.s.seed)
         self.knots = max(1, self.s.horizon // self.s.hold)
         self.plan = np.zeros((self.knots, agent_io.N_ACTIONS))

@@ -14,14 +14,13 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 from pipeline.control.envs import EnvSource, ZoneVecEnv
 from pipeline.control.episodes import EPISODE_STEPS, measured_transitions
 from pipeline.control.prior_sac import PriorFn, PriorSAC
 from pipeline.control.replay import HybridReplayBuffer
-from pipeline.control.threads import threads_for
+from pipeline.control.threads import torch_threads
 from pipeline.hvac.prior_policy import prior_action
 
 
@@ -253,14 +252,9 @@ def train_agent(
 ) -> tuple[PriorSAC, Training]:
     """Train SAC in the model; the agent returned holds the best checkpoint on the held-out
     episodes (evaluated every `every` transitions, default `cfg.eval_every`)."""
-    threads, why = threads_for(cfg.threads)
-    prev = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
+    with torch_threads(cfg.threads) as (threads, why):
         agent, _ = make_agent(source, cfg)
         progress = Progress(report, every or cfg.eval_every, source, cfg.timesteps)
         agent.learn(total_timesteps=cfg.timesteps, callback=progress)
         chosen = progress.restore_best()
-    finally:
-        torch.set_num_threads(prev)
     return agent, Training(progress.curve, chosen, threads, why)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -56,3 +58,18 @@ def threads_for(requested: int, sample_s: float = 0.5) -> tuple[int, str]:
         n,
         f"{n} of {cores} cores ({others:.1f} busy with other work; asked {requested or 'all'})",
     )
+
+
+@contextmanager
+def torch_threads(requested: int) -> Iterator[tuple[int, str]]:
+    """Run the block on `threads_for(requested)` torch threads, then restore the count;
+    yields (threads, why)."""
+    import torch
+
+    threads, why = threads_for(requested)
+    prev = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield threads, why
+    finally:
+        torch.set_num_threads(prev)
