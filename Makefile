@@ -10,7 +10,7 @@ STATE ?= $(CURDIR)/state
 export THERMOPILOT_STATE := $(STATE)
 export DAGSTER_HOME := $(STATE)/dagster_home
 
-.PHONY: lock lock-check docs demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui
+.PHONY: lock lock-check docs demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui mutation
 
 # Every package comes from requirements.lock (exact versions and sha256 hashes, dev tools and
 # pip itself included), written from pyproject.toml by `make lock`. The check runs first, with
@@ -87,6 +87,13 @@ mlflow-ui: $(STAMP)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# Mutation testing of the modules that decide what ships or what is counted (pyproject's
+# [tool.mutmut]); not part of `make test`. The shield's test bundle is made once per run.
+mutation: $(STAMP)
+	rm -rf mutants $(STATE)/mutation-cache && mkdir -p $(STATE)/mutation-cache
+	THERMOPILOT_TEST_CACHE=$(STATE)/mutation-cache $(BIN)/mutmut run
+	$(BIN)/python tools/mutation_report.py --json $(STATE)/mutation.json
 
 clean-state:
 	rm -rf $(STATE)

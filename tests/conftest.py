@@ -66,8 +66,51 @@ def _tree_status() -> set[str] | None:
     return {e for e in entries if not any(c in Path(e).parts for c in _TOOL_CACHES)}
 
 
+# Under CI=true a promise is never skipped: what the tests need must be there (one line
+# naming what is missing, before any test runs), and a test that skips anyway fails.
+# Locally skips stay allowed; `-ra` lists them at the end of the run.
+ON_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+def ci_missing() -> list[str]:
+    """What a CI run needs and this machine lacks."""
+    import shutil
+
+    from pipeline.services.postgres import PgUnavailable, find_pg_bin
+
+    missing = []
+    if shutil.which("redis-server") is None:
+        missing.append("redis-server (Debian package redis-server)")
+    try:
+        find_pg_bin()
+    except PgUnavailable:
+        missing.append("PostgreSQL's initdb/pg_ctl/postgres (Debian package postgresql)")
+    if not (os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")):
+        missing.append("a C compiler (cc or gcc) for the compiled step loop")
+    if not LINK_CSV.exists():
+        missing.append(f"the real office data at {LINK_CSV}")
+    if os.environ.get("THERMOPILOT_ROLLOUT") == "torch":
+        missing.append("the compiled step loop (THERMOPILOT_ROLLOUT=torch is set)")
+    return missing
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if ON_CI and (missing := ci_missing()):
+        raise pytest.UsageError(f"CI=true and this machine lacks: {'; '.join(missing)}")
+
+
 def pytest_sessionstart(session: pytest.Session) -> None:
     session.config.stash[_BEFORE] = _tree_status()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]):
+    report = yield
+    if ON_CI and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = f"skipped under CI=true, where nothing may skip: {reason}"
+    return report
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

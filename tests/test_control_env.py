@@ -253,9 +253,46 @@ def test_hybrid_batches_hold_the_configured_measured_share(env_zone) -> None:
         obs = nxt
     batch = buf.sample(64)
     assert batch.observations.shape == (64, agent_io.N_OBS) and buf.n_measured(64) == 16
-    real = torch.from_numpy(measured.obs)
-    from_measured = [(real == o).all(1).any().item() for o in batch.observations]
-    assert sum(from_measured) >= 16
+    # exactly the share, and where: the simulated rows first (their actions were all zero),
+    # then the measured ones (a logged observation with its logged action)
+    real = torch.from_numpy(np.concatenate([measured.obs, measured.actions], 1)).float()
+    rows = torch.cat([batch.observations, batch.actions], 1)
+    from_measured = [(real == r).all(1).any().item() for r in rows]
+    assert from_measured == [False] * 48 + [True] * 16
+    for share, size, k in [(0.0, 64, 0), (0.5, 64, 32), (0.1, 1024, 102), (0.9, 10, 9)]:
+        buf.measured_share = share
+        assert buf.n_measured(size) == k and len(buf.sample(size).rewards) == size
+
+
+def test_the_exploitation_guard_costs_lambda_times_the_spread_in_degf(env_zone) -> None:
+    """Two members with a known spread (each stepped alone from the same state): the reward
+    with the guard is the reward without it minus lambda x |T0 - T1| in degF, and each episode
+    follows its own member for all of its steps."""
+    _, _, _, data, bundles = env_zone
+    starts, members = data.starts[:2], np.array([0, 1])
+    action = np.tile(np.array([[0.6, -0.4, -0.7]]), (2, 1))
+
+    def run(bs, lam, ms):
+        core = EnvSource(data, bs, penalty_per_f=lam).core(2)
+        core.reset(starts, ms)
+        out = [core.step(action) for _ in range(3)]
+        return out, core
+
+    alone = [run([b], 0.0, np.zeros(2, int))[0] for b in bundles]
+    free, _ = run(bundles, 0.0, members)
+    guarded, core = run(bundles, 2.5, members)
+    assert list(core.member) == [0, 1]  # one member per episode, all episode long
+    for k in range(3):
+        t0, t1 = alone[0][k].next_temp_c, alone[1][k].next_temp_c
+        if k == 0:  # from the same state, the spread is the members' disagreement
+            spread = np.abs(t0 - t1)
+            assert guarded[k].spread_c == pytest.approx(spread, abs=1e-6) and spread.max() > 0
+        want = free[k].reward - 2.5 * guarded[k].spread_c * 1.8
+        assert guarded[k].reward == pytest.approx(want, abs=1e-4)
+        # the next state is the episode's own member's prediction
+        assert guarded[k].next_temp_c[0] == pytest.approx(free[k].next_temp_c[0], abs=1e-9)
+    assert guarded[0].next_temp_c[0] == pytest.approx(alone[0][0].next_temp_c[0], abs=1e-6)
+    assert guarded[0].next_temp_c[1] == pytest.approx(alone[1][0].next_temp_c[1], abs=1e-6)
 
 
 def test_measured_transitions_skip_steps_whose_next_weather_is_missing(env_zone) -> None:

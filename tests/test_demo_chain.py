@@ -158,15 +158,38 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
         "ingest", "model", "control", "deploy"
     ) - dg.AssetSelection.assets("prior_value_study", "model_guideline", "model_residuals")
     with dg.instance_for_test() as instance:
-        result = dg.materialize(
-            [*defs.assets, *defs.asset_checks],  # type: ignore[misc]
-            instance=instance_with_sites(SITE, instance=instance),
-            resources=res,
-            run_config=run_config,
-            selection=selection,
-            partition_key=SITE,
-        )
-        assert result.success
+        instance = instance_with_sites(SITE, instance=instance)
+
+        def run(config: dict) -> dict[str, bool]:
+            result = dg.materialize(
+                [*defs.assets, *defs.asset_checks],  # type: ignore[misc]
+                instance=instance,
+                resources=res,
+                run_config=config,
+                selection=selection,
+                partition_key=SITE,
+            )
+            assert result.success
+            return {
+                m.asset_key.to_user_string(): m.materialization.metadata["cached"].value
+                for m in result.get_asset_materialization_events()
+                if "cached" in m.materialization.metadata
+            }
+
+        cached = ("pimodnn_model", "sac_agent", "controller_evaluation", "deployable_controller")
+        first = run(run_config)
+        assert {k: first[k] for k in cached} == dict.fromkeys(cached, False)
+        # the same inputs again: the fit, the agent, the evaluation and the bundle are re-used
+        assert {k: run(run_config)[k] for k in cached} == dict.fromkeys(cached, True)
+        # a changed input misses from there on down, and only there
+        seed = {"config": {**run_config["ops"]["sac_agent"]["config"], "seed": 7}}
+        changed = run({"ops": {**run_config["ops"], "sac_agent": seed}})
+        assert {k: changed[k] for k in cached} == {
+            "pimodnn_model": True,
+            "sac_agent": False,
+            "controller_evaluation": False,
+            "deployable_controller": False,
+        }
     io = JsonIOManager()
     agent = io.value(dg.AssetKey("sac_agent"), SITE)
     assert Path(agent.path).is_file() and agent.curve and agent.term_scales["baseline"]["bonus"] > 0

@@ -6,10 +6,12 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -18,6 +20,12 @@ from pipeline.control.envs import EnvSource
 from pipeline.control.sac import SacConfig, make_agent
 from pipeline.deploy.bundle import make_bundle
 from pipeline.deploy.runtime import BundleError, DeployedController, load_controller
+from pipeline.hvac import agent_io
+from pipeline.hvac.ahu import COIL_DEADBAND_K, SiteObservation
+from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
+from pipeline.hvac.comfort import local_hour, occupied_array
+from pipeline.hvac.policy_controller import setpoints
+from pipeline.site.units import to_si
 from tests.control_fixtures import zone
 
 NOW = dt.datetime(2025, 7, 15, 16, 0, tzinfo=dt.UTC)  # 12:00 in New York: occupied
@@ -31,17 +39,33 @@ GOOD = {
 
 
 @pytest.fixture(scope="module")
-def bundle_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def made(tmp_path_factory: pytest.TempPathFactory):
+    """The SB3 agent and the bundle folder made from it. `make mutation` sets
+    THERMOPILOT_TEST_CACHE, so the bundle is made once (by the unmutated code, in mutmut's
+    first run) and every mutant of the shield is tested against that same bundle."""
+    from stable_baselines3 import SAC
+
+    cache = os.environ.get("THERMOPILOT_TEST_CACHE")
+    kept = Path(cache) / "deploy_bundle" if cache else None
+    if kept is not None and (kept / "agent.zip").is_file():
+        return SAC.load(kept / "agent.zip", device="cpu"), kept / "current"
     site, _, _, data, bundles = zone(members=1)
     agent, _ = make_agent(
         EnvSource(data, bundles),
         SacConfig(num_envs=4, learning_starts=64, batch_size=64, hidden=32),
     )
     agent.learn(256)
-    folder = tmp_path_factory.mktemp("bundle") / "current"
+    folder = (kept or tmp_path_factory.mktemp("bundle")) / "current"
     made = make_bundle(agent, site, {"note": "test"}, folder)
     assert made["onnx_max_abs_diff"] < 1e-5  # ONNX == torch on random observations
-    return folder
+    if kept is not None:
+        agent.save(kept / "agent.zip")
+    return agent, folder
+
+
+@pytest.fixture(scope="module")
+def bundle_dir(made) -> Path:
+    return made[1]
 
 
 @pytest.fixture
@@ -120,6 +144,123 @@ def test_any_observation_gives_bounded_actions_and_names_the_path(
     assert lim.supply_airflow_min_occupied_m3s <= q <= lim.supply_airflow_max_m3s  # occupied
     assert 0.0 <= q_out <= q + 1e-12
     assert lim.supply_temp_min_c <= t <= lim.supply_temp_max_c
+
+
+# --- the shield by day and by night, against its two deciders -----------------------------
+
+clock = st.datetimes(min_value=dt.datetime(2025, 1, 1), max_value=dt.datetime(2025, 12, 31)).map(
+    lambda t: t.replace(tzinfo=dt.UTC)
+)
+
+
+@settings(
+    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(observations, st.booleans(), clock)
+def test_the_clip_holds_day_and_night_and_nothing_is_an_internal_error(
+    controller, obs, mix_good, now
+) -> None:
+    """Every drawn observation at any hour: the clip for that local hour holds (no minimum
+    airflow or outdoor air at night, both while occupied), and no input reaches the
+    catch-all: a crash of the shield on some input would read "internal error"."""
+    stamp = now.astimezone(controller.tz).replace(tzinfo=None).isoformat()
+    good = GOOD | {"timestamp": stamp}
+    out = controller.act((good | obs) if mix_good else obs, now=now)
+    assert not any(r.startswith("internal error") for r in out["reasons"]), out["reasons"]
+    lim, hour = controller.limits, local_hour(now.astimezone(controller.tz))
+    occupied = bool(occupied_array(np.array([hour]), controller.comfort)[0])
+    q, q_out, t = out["supply_airflow_m3s"], out["outdoor_airflow_m3s"], out["supply_temp_c"]
+    q_min = lim.supply_airflow_min_occupied_m3s if occupied else 0.0
+    assert q_min <= q <= lim.supply_airflow_max_m3s
+    assert q_out <= q + 1e-12
+    assert q_out >= (min(lim.min_outdoor_airflow_m3s, q) if occupied else 0.0) - 1e-12
+    assert lim.supply_temp_min_c <= t <= lim.supply_temp_max_c
+
+
+def _site_obs(controller: DeployedController, obs: dict, now: dt.datetime) -> SiteObservation:
+    units = controller.units
+    return SiteObservation(
+        local_time=now.astimezone(controller.tz),
+        zone_temp_c=float(to_si(np.array(obs["zone_temp"]), units["zone_temp"])),
+        outdoor_temp_c=float(to_si(np.array(obs["outdoor_temp"]), units["outdoor_temp"])),
+        solar_w_m2=float(obs["solar"]),
+        occupancy=int(obs["occupancy"]),
+    )
+
+
+def _clipped(raw, controller: DeployedController, obs: SiteObservation) -> tuple:
+    """The site's clip and the coil deadband, worked out from their definitions."""
+    lim = controller.limits
+    occupied = bool(occupied_array(np.array([local_hour(obs.local_time)]), controller.comfort)[0])
+    q = min(
+        max(raw[0], lim.supply_airflow_min_occupied_m3s if occupied else 0.0),
+        lim.supply_airflow_max_m3s,
+    )
+    q_out = min(max(raw[1], lim.min_outdoor_airflow_m3s if occupied else 0.0), q)
+    t = min(max(raw[2], lim.supply_temp_min_c), lim.supply_temp_max_c)
+    frac = q_out / q if q > 0 else 0.0
+    mix = frac * obs.outdoor_temp_c + (1 - frac) * obs.zone_temp_c
+    return q, q_out, (mix if abs(t - mix) < COIL_DEADBAND_K else t)
+
+
+def _decision(out: dict) -> tuple:
+    return out["supply_airflow_m3s"], out["outdoor_airflow_m3s"], out["supply_temp_c"]
+
+
+@pytest.mark.parametrize("utc_hour", [16, 3])  # noon and 23:00 in New York
+def test_the_fallback_is_guideline_36_on_the_same_input(bundle_dir: Path, utc_hour: int) -> None:
+    """A stale timestamp sends every step to the fallback: its setpoints are those of a
+    Guideline36Baseline fed the same observations in the same order, after the same clip."""
+    controller = load_controller(bundle_dir)
+    g36 = Guideline36Baseline(
+        BaselineSettings(comfort=controller.comfort, limits=controller.limits)
+    )
+    for i, zone_f in enumerate([70.0, 74.0, 79.0, 82.0, 66.0]):
+        now = dt.datetime(2025, 7, 15, utc_hour, tzinfo=dt.UTC) + dt.timedelta(minutes=15 * i)
+        stale = (now - dt.timedelta(hours=2)).astimezone(controller.tz).replace(tzinfo=None)
+        obs = GOOD | {"zone_temp": zone_f, "timestamp": stale.isoformat()}
+        out = controller.act(obs, now=now)
+        assert out["decided_by"] == "fallback" and out["reasons"][0].startswith("timestamp: stale")
+        site = _site_obs(controller, obs, stale.replace(tzinfo=controller.tz))
+        fb = g36.act(site)
+        want = _clipped(
+            (fb.supply_airflow_m3s, fb.outdoor_airflow_m3s, fb.supply_temp_c), controller, site
+        )
+        assert _decision(out) == pytest.approx(want, abs=1e-6)
+
+
+@pytest.mark.parametrize("utc_hour", [16, 3])
+def test_act_is_sb3s_predict_on_valid_observations(made, utc_hour: int) -> None:
+    """On valid inputs the bundle's ONNX policy decides what SB3's deterministic predict
+    decides on the same observation vector (with the previous action it keeps)."""
+    agent, folder = made
+    controller = load_controller(folder)
+    prev = np.zeros(agent_io.N_ACTIONS)
+    for i, zone_f in enumerate([70.0, 74.0, 79.0, 82.0]):
+        now = dt.datetime(2025, 7, 15, utc_hour, tzinfo=dt.UTC) + dt.timedelta(minutes=15 * i)
+        stamp = now.astimezone(controller.tz).replace(tzinfo=None).isoformat()
+        obs = GOOD | {"zone_temp": zone_f, "timestamp": stamp}
+        out = controller.act(obs, now=now)
+        assert out["decided_by"] == "policy", out["reasons"]
+        site = _site_obs(controller, obs, now)
+        hour = local_hour(site.local_time)
+        vec = agent_io.observation(
+            site.zone_temp_c,
+            site.outdoor_temp_c,
+            site.solar_w_m2,
+            site.occupancy,
+            hour,
+            prev,
+            controller.comfort,
+        )
+        a, _ = agent.predict(vec, deterministic=True)
+        a = np.clip(np.asarray(a, float).reshape(-1), -1, 1)
+        want = setpoints(
+            a, hour, controller.comfort, controller.limits, site.zone_temp_c, site.outdoor_temp_c
+        )
+        got = (want.supply_airflow_m3s, want.outdoor_airflow_m3s, want.supply_temp_c)
+        assert _decision(out) == pytest.approx(got, abs=1e-4)  # float32 ONNX vs torch
+        prev = a
 
 
 def test_a_changed_file_fails_the_checksum(bundle_dir: Path, tmp_path: Path) -> None:

@@ -127,3 +127,16 @@ def test_python_examples_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         exec(compile(body, page, "exec"), scope)  # noqa: S102 - our own docs
         decision = scope["decision"]
         assert isinstance(decision, dict) and decision["decided_by"] == "policy", (page, decision)
+
+
+def test_the_reward_weights_the_docs_state_are_the_codes() -> None:
+    """docs/control.md states the default reward's r3 and r1 and its energy basis; they must
+    be the values `control/reward.py` trains with (the README once said otherwise)."""
+    from pipeline.control.reward import DEFAULT, PAPER
+
+    text = (ROOT / "docs" / "control.md").read_text().replace("−", "-")
+    r3 = re.search(r"r3 is (-?[\d.e-]+) per electric kW", text)
+    r1 = re.search(r"r1 \(comfort\) is (-?[\d.]+) per °F", text)
+    assert r3 and r1, "docs/control.md no longer states r3 and r1"
+    assert float(r3.group(1)) == DEFAULT.energy and float(r1.group(1)) == DEFAULT.comfort
+    assert DEFAULT.energy_basis == "electric" and PAPER.energy_basis != "electric"

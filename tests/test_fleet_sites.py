@@ -13,6 +13,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.site.config import load_site
+from pipeline.trends import read
 from pipeline.virtual_site.fleet import (
     FLEET_CLIMATES,
     FleetSite,
@@ -133,7 +134,6 @@ def test_fleet_site_files_load_like_the_office(fleet: tuple[Path, list]) -> None
 
 
 def test_fleet_trends_read_back_through_ingestion(fleet: tuple[Path, list]) -> None:
-    read = pytest.importorskip("pipeline.trends.read")
     _, sites = fleet
     for m in sites:
         parsed = read.read_trend_file(m.files[0], load_site(m.site_file))

@@ -126,3 +126,29 @@ def test_zero_load_is_zero_heat() -> None:
     with torch.no_grad():
         assert float(f_b(torch.zeros(5, dtype=torch.float64)).abs().max()) == 0.0
         assert float(f_b(torch.tensor([-1e-3], dtype=torch.float64))) < 0.0  # cooling cools
+
+
+def test_the_step_loop_that_ran_is_the_compiled_one_where_a_compiler_is(monkeypatch) -> None:
+    """These properties hold on whichever loop runs; this test says which one did: the C loop
+    wherever a C compiler is on PATH (CI requires one), the PyTorch loop only without one or
+    when THERMOPILOT_ROLLOUT=torch asks for it."""
+    import os
+    import shutil
+
+    from pipeline.modnn.model import PIModNN
+
+    ran: list[str] = []
+    for name in ("_rollout_c", "_rollout_torch"):
+        real = getattr(PIModNN, name)
+
+        def spy(self, *a, _real=real, _name=name, **k):
+            ran.append(_name)
+            return _real(self, *a, **k)
+
+        monkeypatch.setattr(PIModNN, name, spy)
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    forced = os.environ.get("THERMOPILOT_ROLLOUT") == "torch"
+    model = _randomised("pimodnn", 3, 1.0, True, 3)
+    with torch.no_grad():
+        model(_windows(3, 4, 1.0))
+    assert ran == ["_rollout_c" if compiler and not forced else "_rollout_torch"]

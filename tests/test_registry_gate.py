@@ -5,8 +5,18 @@ from __future__ import annotations
 
 import pytest
 
+from pipeline.consistency.gate import consistency_failures
 from pipeline.deploy import registry
-from pipeline.deploy.gate import GateResult, bundle_gate, closed_loop_gate, consistency_gate, decide
+from pipeline.deploy.gate import (
+    GATES,
+    GateResult,
+    as_tags,
+    bundle_gate,
+    closed_loop_gate,
+    consistency_gate,
+    decide,
+    results_from_tags,
+)
 from pipeline.tracking import configure_mlflow
 
 REPORT = {"trv_ch": 0.0, "wrong_sign_fraction": 0.0, "mae_c": 0.31}
@@ -45,6 +55,7 @@ def _register(mlflow, name: str) -> str:
     )
 
 
+@pytest.mark.registry
 def test_a_failing_gate_moves_candidate_and_leaves_production(mlflow) -> None:
     name = "test-site-controller"
     v1 = _register(mlflow, name)
@@ -61,6 +72,7 @@ def test_a_failing_gate_moves_candidate_and_leaves_production(mlflow) -> None:
     assert registry.aliases(mlflow, name)["production"] == v1
 
 
+@pytest.mark.registry
 def test_rollback_returns_to_the_previous_production(mlflow) -> None:
     name = "test-site-controller"
     v1 = _register(mlflow, name)
@@ -73,6 +85,7 @@ def test_rollback_returns_to_the_previous_production(mlflow) -> None:
     assert registry.promote(mlflow, name, v2)["production"] == v2  # its gate passed: allowed
 
 
+@pytest.mark.registry
 def test_cli_registry_refuses_a_failed_version_in_one_line(mlflow, capsys) -> None:
     from pipeline.cli import main
 
@@ -115,6 +128,7 @@ def test_the_closed_loop_gate_passes_at_its_bars_exactly() -> None:
     assert ok.passed and ok.why == []
 
 
+@pytest.mark.registry
 def test_an_agent_worse_than_the_baseline_stays_a_candidate_with_the_reason(mlflow) -> None:
     """The demo's old failure: 12 % more electricity than G36 with its economizer, comfort
     held. The version is registered, gets `candidate`, not `production`, and its tags say why."""
@@ -137,3 +151,119 @@ def test_an_agent_worse_than_the_baseline_stays_a_candidate_with_the_reason(mlfl
     )
     with pytest.raises(registry.RegistryError, match="the gate failed"):
         registry.promote(mlflow, name, v1)
+
+
+# --- the consistency and bundle gates on each failing branch ------------------------------
+
+
+@pytest.mark.parametrize(
+    ("report", "why"),
+    [
+        ({}, ["no finite trv_ch", "no finite wrong_sign_fraction", "no finite mae_c"]),
+        (REPORT | {"mae_c": float("nan")}, ["no finite mae_c in the report"]),
+        (REPORT | {"mae_c": None}, ["no finite mae_c in the report"]),
+        (REPORT | {"mae_c": "0.2"}, ["no finite mae_c in the report"]),
+        (REPORT | {"trv_ch": float("inf")}, ["no finite trv_ch in the report"]),
+        (REPORT | {"wrong_sign_fraction": True}, ["no finite wrong_sign_fraction"]),
+        (REPORT | {"trv_ch": 0.004}, ["TRV 0.004 degC*h (must be 0)"]),
+        (REPORT | {"trv_ch": -0.5}, ["TRV -0.5 degC*h (must be 0)"]),
+        (REPORT | {"wrong_sign_fraction": 0.0125}, ["wrong sign of dT/du in 1.25%"]),
+        (REPORT | {"mae_c": 0.5001}, ["MAE 0.500 > 0.5 degC"]),
+    ],
+)
+def test_the_consistency_rule_fails_each_way_it_should(report, why) -> None:
+    got = consistency_failures(report, 0.5)
+    assert len(got) == len(why) and all(w in g for w, g in zip(why, got, strict=True)), got
+    result = consistency_gate(report, 0.5)
+    assert not result.passed and result.why == got
+    assert result.numbers["mae_threshold_c"] == 0.5
+
+
+def test_the_consistency_rule_passes_at_its_bar_and_records_the_numbers() -> None:
+    assert consistency_failures(REPORT | {"mae_c": 0.5}, 0.5) == []
+    ok = consistency_gate(REPORT, 0.5)
+    assert ok.passed and ok.numbers == {
+        "trv_ch": 0.0,
+        "wrong_sign_fraction": 0.0,
+        "mae_c": 0.31,
+        "mae_threshold_c": 0.5,
+    }
+
+
+@pytest.mark.parametrize(
+    ("args", "why"),
+    [
+        ((False, 2e-7, True), ["checksums do not verify"]),
+        ((True, 1e-5, True), ["ONNX differs from torch by 1e-05 (must be < 1e-5)"]),
+        ((True, float("nan"), True), ["ONNX differs from torch by nan (must be < 1e-5)"]),
+        ((True, 2e-7, False), ["the shield let an unsafe action through"]),
+        (
+            (False, 3e-3, False),
+            [
+                "checksums do not verify",
+                "ONNX differs from torch by 0.003 (must be < 1e-5)",
+                "the shield let an unsafe action through",
+            ],
+        ),
+    ],
+)
+def test_the_bundle_gate_fails_each_way_it_should(args, why) -> None:
+    result = bundle_gate(*args)
+    assert not result.passed and result.why == why
+    assert bundle_gate(True, 9.9e-6, True).passed
+
+
+def test_the_closed_loop_gate_records_what_decided_it() -> None:
+    r = closed_loop_gate(EVAL, comfort_limit=0.1, min_saving=0.05)
+    assert r.passed and r.numbers == {
+        "saving_fraction": 0.24,
+        "agent_violation_ch_per_day": 0.04,
+        "comfort_limit_ch_per_day": 0.1,
+        "min_saving": 0.05,
+    }
+    worse = closed_loop_gate(
+        {"saving_fraction": 0.01, "agent_violation_ch_per_day": 0.3}, 0.1, 0.05
+    )
+    assert worse.why == [
+        "violation 0.300 > 0.100 degC*h/day",
+        "electric saving against G36 with its economizer 1.0% < 5.0%",
+    ]
+
+
+def test_tags_record_the_decision_and_read_back_the_same() -> None:
+    results = gates(0.0)  # consistency fails, the others pass
+    decision = decide(results)
+    tags = as_tags(results, decision)
+    assert tags == {
+        "gate.consistency": "fail",
+        "gate.closed_loop": "pass",
+        "gate.bundle": "pass",
+        "gate.consistency.why": "MAE 0.310 > 0.0 degC",
+        "gate.decision": "candidate",
+        "gate.summary": "consistency: MAE 0.310 > 0.0 degC",
+    }
+    back = results_from_tags(tags)
+    assert [(r.name, r.passed) for r in back] == [
+        ("consistency", False),
+        ("closed_loop", True),
+        ("bundle", True),
+    ]
+    assert decide(back).failed == ["consistency"] and back[0].why == ["MAE 0.310 > 0.0 degC"]
+    assert results_from_tags({"gate.bundle": "pass"})[0].name == "bundle"
+    assert decide(results_from_tags({})).failed == list(GATES)
+    passing = as_tags(gates(0.5), decide(gates(0.5)))
+    assert passing["gate.decision"] == "production" and "gate.consistency.why" not in passing
+    assert decide(results_from_tags(passing)).production
+
+
+def test_several_failed_gates_are_all_named_in_order() -> None:
+    results = [
+        consistency_gate(REPORT, 0.0),
+        closed_loop_gate({"saving_fraction": -0.1, "agent_violation_ch_per_day": 0.0}, 0.1, 0.05),
+    ]
+    d = decide(results)
+    assert not d.production and d.failed == ["consistency", "closed_loop", "bundle"]
+    assert d.summary == (
+        "consistency: MAE 0.310 > 0.0 degC | closed_loop: electric saving against G36 with its "
+        "economizer -10.0% < 5.0% | bundle: did not run"
+    )

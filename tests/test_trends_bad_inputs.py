@@ -11,16 +11,45 @@ from pipeline.site.config import SiteFileError, load_site
 from pipeline.trends.read import TrendFileError, read_trend_file
 from tests.trend_files import wide_frame, wide_site, write_parquet, write_wide
 
+_READ_FROM: dict[int, Path] = {}  # which file each parsed result came from, for _adds_up
+
+
+def _read(path: Path, site):
+    pf = read_trend_file(path, site)
+    _READ_FROM[id(pf)] = path
+    return pf
+
 
 def _parse(tmp_path: Path, df: pd.DataFrame, **site_kw):
     site = load_site(wide_site(tmp_path, **site_kw))
-    return read_trend_file(write_wide(tmp_path, df), site)
+    return _read(write_wide(tmp_path, df), site)
+
+
+def _data_lines(path: Path) -> list[int]:
+    """The file's own data lines (1-based, as an editor numbers them), counted here and not by
+    the reader: every line after the header that is not blank."""
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        return list(range(2, pq.ParquetFile(path).metadata.num_rows + 2))
+    text = path.read_bytes().decode("utf-8-sig")
+    lines = text.splitlines()
+    return [i + 1 for i, line in enumerate(lines) if i > 0 and line.strip()]
 
 
 def _adds_up(pf) -> None:
+    """rows in = kept + quarantined, where rows in is the file's own line count (counted
+    independently: `rows_quarantined` is rows_in - rows_kept by construction)."""
+    lines = _data_lines(_READ_FROM[id(pf)])
+    assert pf.rows_in == len(lines), (pf.rows_in, len(lines))
     assert pf.rows_in == pf.rows_kept + pf.rows_quarantined
     assert len(pf.quarantine) == pf.rows_quarantined
     assert pf.quarantine["reason"].notna().all()
+    # every quarantined record names a real data line, and a line is kept or quarantined
+    assert set(pf.quarantine["line"]) <= set(lines)
+    assert set(pf.samples["line"]) <= set(lines)
+    kept_lines = set(pf.samples["line"]) - set(pf.quarantine["line"])
+    assert len(kept_lines) <= pf.rows_kept <= len(set(pf.samples["line"]))
 
 
 def test_clean_wide_file_keeps_every_row(tmp_path: Path) -> None:
@@ -37,7 +66,7 @@ def test_truncated_file_quarantines_the_cut_line(tmp_path: Path) -> None:
     p = write_wide(tmp_path, wide_frame(periods=10))
     text = p.read_text()
     p.write_text(text[: text.rstrip("\n").rfind(",")])  # cut the last line mid-way, no newline
-    pf = read_trend_file(p, site)
+    pf = _read(p, site)
     _adds_up(pf)
     assert pf.rows_in == 10 and pf.rows_quarantined == 1
     assert pf.quarantine["reason"].tolist() == ["truncated_line"]
@@ -56,7 +85,7 @@ def test_wrong_declared_delimiter_is_one_clear_error(tmp_path: Path) -> None:
 def test_semicolon_file_is_sniffed_when_no_delimiter_is_declared(tmp_path: Path) -> None:
     pf = _parse(tmp_path, wide_frame())
     site = load_site(wide_site(tmp_path))
-    pf2 = read_trend_file(write_wide(tmp_path, wide_frame(), name="semi.csv", sep=";"), site)
+    pf2 = _read(write_wide(tmp_path, wide_frame(), name="semi.csv", sep=";"), site)
     assert pf2.rows_kept == pf.rows_kept == 96
 
 
@@ -106,7 +135,7 @@ def test_nan_inf_and_text_values(tmp_path: Path, bad: str, reason: str) -> None:
     df = wide_frame(periods=6)
     df.loc[2, "OA-T"] = bad
     site = load_site(wide_site(tmp_path))
-    pf = read_trend_file(write_wide(tmp_path, df, sep="\t"), site)
+    pf = _read(write_wide(tmp_path, df, sep="\t"), site)
     _adds_up(pf)
     assert pf.quarantine["reason"].tolist() == [reason]
     assert pf.quarantine["line"].tolist() == [4]
@@ -197,7 +226,7 @@ def test_long_file_with_unknown_points_and_offsets(tmp_path: Path) -> None:
     ]
     p = tmp_path / "long.csv"
     pd.DataFrame(rows, columns=["timestamp", "point", "value"]).to_csv(p, index=False)
-    pf = read_trend_file(p, site)
+    pf = _read(p, site)
     _adds_up(pf)
     assert pf.rows_in == 4 and pf.rows_kept == 2
     assert sorted(pf.quarantine["reason"]) == ["unmapped_point", "unparseable_value"]
@@ -395,7 +424,7 @@ def test_line_numbers_stay_true_across_empty_lines(tmp_path: Path) -> None:
     lines = p.read_text().splitlines()
     # two empty lines, a line of blanks, and an empty line at the end
     p.write_text("\n".join(lines[:2] + ["", "", *lines[2:4], "   ", *lines[4:]]) + "\n\n")
-    pf = read_trend_file(p, site)
+    pf = _read(p, site)
     _adds_up(pf)
     assert pf.rows_in == 6 and pf.quarantine["line"].tolist() == [9]  # 6 + 3 blank lines
     assert p.read_text().splitlines()[8].startswith(df.loc[4, "Time"])
@@ -406,7 +435,7 @@ def test_parquet_with_typed_timestamps(tmp_path: Path) -> None:
     naive = wide_frame(periods=8).assign(Time=pd.date_range("2024-06-03", periods=8, freq="15min"))
     aware = naive.assign(Time=naive["Time"].dt.tz_localize("America/New_York"))
     for name, df in {"naive.parquet": naive, "aware.parquet": aware}.items():
-        pf = read_trend_file(write_parquet(tmp_path, df, name), site)
+        pf = _read(write_parquet(tmp_path, df, name), site)
         assert (pf.rows_in, pf.rows_kept) == (8, 8), name
         first = pf.samples[pf.samples["role"] == "zone_temp"]["ts_utc"].iloc[0]
         assert first == pd.Timestamp("2024-06-03 04:00", tz="UTC"), name

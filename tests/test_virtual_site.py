@@ -19,6 +19,7 @@ from pipeline.constants import RHO_CP
 from pipeline.hvac.ahu import AhuAction, SiteObservation, air_side
 from pipeline.hvac.baseline import BaselineSettings, Excitation, Guideline36Baseline
 from pipeline.site.config import load_site
+from pipeline.trends import read
 from pipeline.virtual_site import engine as engine_mod
 from pipeline.virtual_site.engine import EnergyPlusError, SimulationEnded, ZoneEngine, ZoneInputs
 from pipeline.virtual_site.gains import GainsConfig, OfficeGains
@@ -221,7 +222,6 @@ def test_trends_are_seeded(tmp_path: Path) -> None:
 
 
 def test_trend_files_read_back_through_ingestion(tmp_path: Path) -> None:
-    read = pytest.importorskip("pipeline.trends.read")
     result = simulate_site(days=1, start=START, out_dir=tmp_path, seed=1)
     parsed = read.read_trend_file(result.files[0], load_site(SITE_FILE))
     assert set(parsed.points_found) == {p.name for p in POINTS}

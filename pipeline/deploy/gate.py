@@ -8,7 +8,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from pipeline.consistency.gate import consistency_failures
+from pipeline.consistency.gate import RULE_METRICS, consistency_failures
 
 GATES = ("consistency", "closed_loop", "bundle")
 
@@ -26,7 +26,7 @@ class GateResult:
 
 def consistency_gate(report: dict[str, Any], mae_threshold_c: float) -> GateResult:
     why = consistency_failures(report, mae_threshold_c)
-    nums = {k: float(report[k]) for k in ("trv_ch", "wrong_sign_fraction", "mae_c")}
+    nums = {k: _number(report, k) for k in RULE_METRICS}
     return GateResult("consistency", not why, why, nums | {"mae_threshold_c": mae_threshold_c})
 
 
