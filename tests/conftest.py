@@ -51,7 +51,10 @@ def link_csv() -> Path:
 
 
 def _tree_status() -> set[str] | None:
-    """git status with ignored files too (an ignored mlruns/ is still a leak); None outside git."""
+    """git status with ignored files too (an ignored mlruns/ is still a leak); None outside git
+    and in mutmut's copy under mutants/ (its runs would race the checkout's index lock)."""
+    if "MUTANT_UNDER_TEST" in os.environ:
+        return None
     try:
         out = subprocess.run(
             ["git", "status", "--porcelain", "--ignored"],
