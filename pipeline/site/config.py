@@ -75,6 +75,9 @@ class TrendsFormat(_Strict):
     min_timestamp: dt.date | dt.datetime = dt.date(2000, 1, 1)
     """readings before this instant (UTC) are clock errors: quarantined as
     `timestamp_implausible`"""
+    max_file_mb: float = Field(default=4096.0, gt=0, le=1 << 20, allow_inf_nan=False)
+    """the largest export one ingest reads [MiB]; a larger file or stream is refused with one
+    line (`/dev/zero` given by mistake must not fill the disk)"""
 
     @property
     def min_timestamp_utc(self) -> dt.datetime:

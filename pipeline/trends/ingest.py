@@ -17,10 +17,10 @@ import datetime as dt
 import hashlib
 import json
 import math
-import shutil
+import os
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -28,6 +28,7 @@ from pipeline import paths, sqlmodels
 from pipeline.site.config import SiteConfig
 from pipeline.site.units import ROLES, clean_column, default_kind
 from pipeline.trends import conflicts, source, stage
+from pipeline.trends.clean_table import file_sha256
 from pipeline.trends.errors import TrendFileError
 from pipeline.trends.timestamps import sql_str
 from pipeline.trends.warehouse import (
@@ -168,7 +169,31 @@ def ingest_files(
     ensure_schema(con)
     name = site.site.name
     fingerprint, spec = site_fingerprint(site)
-    given = [source.inspect(Path(f), site.trends.delimiter) for f in files]
+    archive = paths.raw_archive_dir(name)
+    source.remove_stale_parts(archive)
+    given: list[source.Source] = []
+    try:
+        for f in files:  # each read once, into a snapshot beside the archive (see source.py)
+            data, sha, mtime = source.snapshot(Path(f), archive, site.trends.max_file_mb)
+            given.append(source.Source(Path(f), sha, mtime, "csv", data=data))
+            given[-1] = source.inspect(Path(f), site.trends.delimiter, data, sha, mtime)
+        return _ingest(con, site, given, reprocess, now, fingerprint, spec)
+    finally:  # whatever was not renamed into the archive goes
+        for g in given:
+            if g.data is not None:
+                g.data.unlink(missing_ok=True)
+
+
+def _ingest(
+    con: Any,
+    site: SiteConfig,
+    given: list[source.Source],
+    reprocess: bool,
+    now: pd.Timestamp | None,
+    fingerprint: str,
+    spec: str,
+) -> IngestSummary:
+    name = site.site.name
     known = _known_files(con, name)
     change = _site_change(known, spec, reprocess)
     con.execute("begin")
@@ -232,6 +257,8 @@ def _plan(
     rederive: bool,
 ) -> tuple[list[_Planned], list[FileResult]]:
     """Archived files to derive again (when `rederive`), then each new content once."""
+    # a file given again whose archived copy is damaged restores it (and is read from there)
+    given = [_restore(s, known[s.sha256]) if s.sha256 in known else s for s in given]
     by_sha = {s.sha256: s for s in given}
     plan: list[_Planned] = []
     if rederive:
@@ -253,6 +280,8 @@ def _plan(
 
 
 def _archived(k: dict[str, Any], site: SiteConfig) -> source.Source:
+    """An archived file to derive again: its bytes must hash to the sha256 recorded when it was
+    ingested (a copy cut short or changed is refused, never read)."""
     path = Path(k["archived_path"])
     if not path.is_file():
         raise TrendFileError(
@@ -261,7 +290,40 @@ def _archived(k: dict[str, Any], site: SiteConfig) -> source.Source:
             f"the archived copy of {k['source_path']} is missing, so it cannot be derived again "
             "(restore it, or give the original file on the command line)",
         )
-    return source.inspect(path, site.trends.delimiter)
+    if file_sha256(path) != k["sha256"]:
+        raise TrendFileError(
+            path,
+            None,
+            f"the archived copy of {k['source_path']} does not hash to the sha256 recorded at "
+            f"ingest ({k['sha256'][:16]}...): it was cut short or changed, so it is not derived "
+            "again (give the original file on the command line to restore it)",
+        )
+    return source.inspect(path, site.trends.delimiter, sha256=k["sha256"])
+
+
+def _restore(src: source.Source, k: dict[str, Any]) -> source.Source:
+    """The given file as its archived copy, once that copy hashes right (restored from the
+    given snapshot where it was missing, cut short or changed)."""
+    target = Path(k["archived_path"])
+    target.parent.mkdir(parents=True, exist_ok=True)
+    _archive(src, target)
+    return replace(src, data=target)
+
+
+def _archive(src: source.Source, target: Path) -> None:
+    """Put a snapshot in the archive under its final name, atomically: a complete, fsynced
+    file renamed into place (a crash leaves the old state or the new, never a partial copy
+    under the full name). A copy already there is kept only if its bytes hash right."""
+    if src.data is None or not src.data.exists():
+        return
+    if target.is_file() and file_sha256(target) == src.sha256:
+        return
+    os.replace(src.data, target)
+    dir_fd = os.open(target.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)  # the rename itself survives a power cut
+    finally:
+        os.close(dir_fd)
 
 
 def _derive(
@@ -281,8 +343,7 @@ def _derive(
     stage.drop(con)
     if p.new:
         archived = paths.raw_archive_dir(name) / f"{p.src.sha256[:16]}__{p.src.path.name}"
-        if not archived.exists():
-            shutil.copy2(p.src.path, archived)
+        _archive(p.src, archived)  # before the commit: a recorded file is always archived
         con.execute(
             "insert into raw_files (site, sha256, source_path, archived_path, ingest_seq, "
             "ingested_at, rows_in, file_mtime, shape) values (?, ?, ?, ?, ?, now(), ?, ?, ?)",

@@ -12,6 +12,7 @@ in a throwaway in-memory database, for callers that want the result as data fram
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,8 +44,15 @@ class ParsedFile:
 def read_trend_file(
     path: str | Path, site: SiteConfig, now: pd.Timestamp | None = None
 ) -> ParsedFile:
-    """Parse and validate one export against the site file."""
-    src = source.inspect(Path(path), site.trends.delimiter)
+    """Parse and validate one export against the site file (read once, into a snapshot: a
+    pipe or a process substitution works as a file does)."""
+    with tempfile.TemporaryDirectory(prefix="thermopilot-read-") as tmp:
+        return _read(Path(path), site, now, Path(tmp))
+
+
+def _read(path: Path, site: SiteConfig, now: pd.Timestamp | None, tmp: Path) -> ParsedFile:
+    data, sha, mtime = source.snapshot(path, tmp, site.trends.max_file_mb)
+    src = source.inspect(path, site.trends.delimiter, data, sha, mtime)
     with memory_connection() as con:
         staged = stage.stage(con, src, site, now)
         samples = con.execute(

@@ -64,7 +64,7 @@ def _columns(src: Source, site: SiteConfig) -> list[str]:
 
 def _describe(src: Source) -> list[tuple[str, str]]:
     """(name, type) of a parquet file's columns."""
-    return list(_parquet_schema(str(src.path), src.sha256))
+    return list(_parquet_schema(str(src.read_path), src.sha256))
 
 
 @functools.lru_cache(maxsize=8)
@@ -84,7 +84,7 @@ def _first(e: BaseException) -> str:
 
 def _reader(src: Source) -> str:
     """The table function that reads the file; CSV columns are named c0, c1, ... by position."""
-    path = sql_str(str(src.path))
+    path = sql_str(str(src.read_path))
     if src.kind == "parquet":
         return f"read_parquet({path})"
     cols = ", ".join(f"'c{i}': 'VARCHAR'" for i in range(len(src.header)))
@@ -103,6 +103,16 @@ def _col(src: Source, name: str) -> str:
 
 
 def _require_columns(src: Source, site: SiteConfig, needed: list[str], what: str) -> None:
+    repeated = {c: src.raw_header.count(c) for c in needed if src.raw_header.count(c) > 1}
+    if repeated:
+        c, n = next(iter(repeated.items()))
+        where = [i + 1 for i, h in enumerate(src.raw_header) if h == c]
+        raise TrendFileError(
+            src.path,
+            1,
+            f"column {c!r} appears {n} times in the header (columns "
+            f"{', '.join(map(str, where))}): which one holds the point is ambiguous",
+        )
     columns = _columns(src, site)
     missing = [c for c in needed if c not in columns]
     if missing:
@@ -135,7 +145,8 @@ def _time_sql(src: Source, site: SiteConfig, guessed: str | None) -> tuple[str, 
 def create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> None:
     t = site.trends
     if t.shape == "wide":
-        _require_columns(src, site, [t.time_column], "time")
+        # the mapped point columns are present (cells_of); named twice, one is ambiguous
+        _require_columns(src, site, [t.time_column, *(c.point for c in cells)], "time")
         if not cells:
             want = ", ".join(repr(s.column) for s in site.points.values())
             raise TrendFileError(
