@@ -117,3 +117,67 @@ def test_the_model_asset_takes_the_same_site_settings_as_the_fit_command() -> No
     # the run's own settings win over the site file's
     assert asset_config(ModelTrainingConfig(epochs=3), {"epochs": 50}).epochs == 3
     assert asset_config(ModelTrainingConfig(), {"epochs": 50}).epochs == 50
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize(
+    ("fit_table", "cause"),
+    [
+        ("alpha = inf", "the training loss is not finite at epoch 1 (alpha inf"),
+        ("max_train_windows = 0", "max_train_windows = 0: no window to train on"),
+    ],
+)
+def test_a_fit_that_learned_nothing_is_exit_2_and_saves_nothing(
+    tmp_path: Path, link_csv: Path, capsys: pytest.CaptureFixture[str], fit_table: str, cause: str
+) -> None:
+    """It once reported the MAE and TRV of an untrained model at exit 0."""
+    text = re.sub(r"(?ms)^\[model\.fit\].*?(?=^\[|\Z)", "", SITE.read_text())
+    site = tmp_path / "site.toml"
+    site.write_text(text + f"\n[model.fit]\n{fit_table}\n")
+    out = tmp_path / "fit.json"
+    rc = main(
+        ["fit", "--site", str(site), "--data", str(link_csv)]
+        + ["--train-days", "4", "--val-days", "2", "--test-days", "2", "--epochs", "2"]
+        + ["--save", str(tmp_path / "model"), "--json", str(out)]
+    )
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error" in ln]
+    assert rc == 2 and len(err) == 1 and cause in err[0], err
+    assert not out.exists() and not (tmp_path / "model").exists()
+
+
+def test_fit_workers_die_with_their_parent(tmp_path: Path) -> None:
+    """kill -9 of the parent: its spawned worker goes too (PR_SET_PDEATHSIG), not an orphan."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = (
+        "import os, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from multiprocessing import get_context\n"
+        "from pipeline.study.workers import die_with_parent\n"
+        "if __name__ == '__main__':\n"
+        "    pool = ProcessPoolExecutor(1, mp_context=get_context('spawn'), initializer=die_with_parent)\n"
+        "    print(pool.submit(os.getpid).result(), flush=True)\n"
+        "    pool.submit(time.sleep, 60)\n"
+        "    time.sleep(60)\n"
+    )
+    script = tmp_path / "parent.py"
+    script.write_text(code)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    assert parent.stdout is not None
+    worker = int(parent.stdout.readline())
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait(timeout=10)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(worker, signal.SIGKILL)
+        raise AssertionError(f"worker {worker} outlived its parent")

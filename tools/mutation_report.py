@@ -71,18 +71,20 @@ def main(argv: list[str] | None = None) -> int:
         by_module[module_of(name)][status].append(name)
     rows, below = [], []
     print(
-        f"{'module':<24} {'mutants':>7} {'equiv':>5} {'killed':>6} {'survived':>8} "
-        f"{'no test':>7} {'score':>6}"
+        f"{'module':<24} {'mutants':>7} {'checked':>7} {'equiv':>5} {'killed':>6} "
+        f"{'survived':>8} {'no test':>7} {'score':>6}"
     )
     for mod, st in sorted(by_module.items()):
         total = sum(len(v) for v in st.values())
         killed = sum(len(st[s]) for s in KILLED)
-        counted = total - len(st["equivalent"])
+        # a run stopped early leaves mutants "not checked": they count for nothing either way
+        counted = total - len(st["equivalent"]) - len(st["not checked"])
         score = killed / counted if counted else 1.0
         rows.append(
             {
                 "module": mod,
                 "mutants": total,
+                "checked": counted,
                 "equivalent": len(st["equivalent"]),
                 "killed": killed,
                 "survived": st["survived"],
@@ -90,13 +92,13 @@ def main(argv: list[str] | None = None) -> int:
                 "other": {
                     s: len(v)
                     for s, v in st.items()
-                    if s not in KILLED | {"survived", "no tests", "equivalent"}
+                    if s not in KILLED | {"survived", "no tests", "equivalent", "not checked"}
                 },
                 "score": round(score, 4),
             }
         )
         print(
-            f"{mod:<24} {total:>7} {len(st['equivalent']):>5} {killed:>6} "
+            f"{mod:<24} {total:>7} {counted:>7} {len(st['equivalent']):>5} {killed:>6} "
             f"{len(st['survived']):>8} {len(st['no tests']):>7} {score:>6.1%}"
         )
         if any(mod.endswith(h) for h in HELD) and score < args.min:

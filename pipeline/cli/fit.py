@@ -150,11 +150,16 @@ def run_fit(args: argparse.Namespace) -> int:
         f"val ..{spans.val.stop_ts:%Y-%m-%d}, test ..{spans.test.stop_ts:%Y-%m-%d}",
         file=sys.stderr,
     )
-    out = (
-        _fit_seeds(args, site, clean, spans, cfg)
-        if args.seeds
-        else _fit_one(args, site, clean, spans, cfg)
-    )
+    from pipeline.modnn.train import FitFailed
+
+    try:
+        out = (
+            _fit_seeds(args, site, clean, spans, cfg)
+            if args.seeds
+            else _fit_one(args, site, clean, spans, cfg)
+        )
+    except FitFailed as e:  # exit 2 naming the cause; no model was saved or registered
+        raise UsageError(f"{args.site or 'fit'}: {e}") from e
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2, default=str))

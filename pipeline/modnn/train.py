@@ -127,6 +127,11 @@ def predict(
     return torch.cat(outs) if outs else win.new_zeros(0, win.shape[1])
 
 
+class FitFailed(ValueError):
+    """A fit that learned nothing: no window to train on, or a loss that is not finite. No
+    model comes out of it (nothing is saved or registered)."""
+
+
 def fit(
     clean_df: pd.DataFrame,
     spans: Spans,
@@ -165,6 +170,8 @@ def _fit(
             f"no complete {cfg.window_len}-step window in the "
             f"{'training' if len(train_w) == 0 else 'validation'} span"
         )
+    if cfg.max_train_windows is not None and cfg.max_train_windows < 1:
+        raise FitFailed(f"max_train_windows = {cfg.max_train_windows}: no window to train on")
     model = build_model(cfg)
     opt = torch.optim.Adam(_param_groups(model, cfg), lr=cfg.lr)
     alpha = cfg.alpha if cfg.physics_loss else 0.0
@@ -195,6 +202,11 @@ def _fit(
                 nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
             total += float(loss.detach()) * len(batch)
+        if not np.isfinite(total):
+            raise FitFailed(
+                f"the training loss is not finite at epoch {epoch} (alpha {cfg.alpha:g}, "
+                f"lr {cfg.lr:g}): the model learned nothing"
+            )
         pred_val = predict(model, val_w)
         val_loss = float(physics_loss(pred_val, y_val, last_val, alpha))
         val_mae = float(torch.mean(torch.abs(pred_val - y_val))) * scaler.temp_std
@@ -220,6 +232,8 @@ def _fit(
             break
         if cfg.max_train_seconds is not None and elapsed > cfg.max_train_seconds:
             break
+    if not np.isfinite(best_loss):
+        raise FitFailed("no epoch gave a finite validation loss: the model learned nothing")
     result.train_seconds = time.perf_counter() - t_start - hook_seconds
     model.load_state_dict(best_state)
     model.eval()

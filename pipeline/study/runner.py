@@ -29,6 +29,7 @@ import pandas as pd
 from pipeline.modnn.config import VARIANTS
 from pipeline.modnn.provenance import data_hash
 from pipeline.study.rule_importance import ri_table
+from pipeline.study.workers import die_with_parent
 
 STUDY_VARIANTS = VARIANTS  # in the order the priors are added
 # the two variants whose TRV per epoch the study records (the paper's Figure 14)
@@ -242,7 +243,9 @@ def run_study(
     done_t: list[float] = []
     if todo:
         workers = max(1, min(grid.workers, len(todo), os.cpu_count() or 1))
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(
+            workers, mp_context=get_context("spawn"), initializer=die_with_parent
+        ) as pool:
             futures = {pool.submit(run_cell, str(clean_path), c, tuple(levels_kw)): c for c in todo}
             for fut in as_completed(futures):
                 cell = futures[fut]

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.modnn.config import ModelConfig
+from pipeline.study.workers import die_with_parent
 
 
 def fit_and_score(
@@ -65,7 +66,9 @@ def run_seeds(
         (clean_path, spans.to_dict(), cfg.replace(seed=s).to_dict(), tuple(levels_kw))
         for s in seeds
     ]
-    with ProcessPoolExecutor(n, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(
+        n, mp_context=get_context("spawn"), initializer=die_with_parent
+    ) as pool:
         futures = [pool.submit(_seed_worker, *a) for a in args]
         runs = []
         for fut in futures:
