@@ -19,13 +19,60 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+OBS_LIMIT = 1 << 20  # an observation is a few hundred bytes
+OBS_WAIT_S = 10.0  # how long a pipe (`--obs @<(...)`) may take to send it
+
+
+def _read_obs(path: Path) -> str:
+    """`--obs @FILE`: a regular file or a pipe, at most OBS_LIMIT bytes, never a hang."""
+    import os
+    import select
+    import stat
+
+    from pipeline.cli import UsageError
+
+    try:
+        mode = path.stat().st_mode
+    except OSError as e:
+        raise UsageError(f"--obs: {path}: cannot be read ({e.strerror})") from e
+    if stat.S_ISREG(mode):
+        with path.open("rb") as f:
+            data = f.read(OBS_LIMIT + 1)
+    elif stat.S_ISFIFO(mode):
+        fd, chunks, data = os.open(path, os.O_RDONLY | os.O_NONBLOCK), [], b""
+        try:
+            while len(data) <= OBS_LIMIT:
+                try:
+                    chunk = os.read(fd, 65536)
+                except BlockingIOError:
+                    if not select.select([fd], [], [], OBS_WAIT_S)[0]:
+                        raise UsageError(
+                            f"--obs: {path}: nothing came in {OBS_WAIT_S:g} s"
+                        ) from None
+                    continue
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                data = b"".join(chunks)
+        finally:
+            os.close(fd)
+    else:
+        raise UsageError(f"--obs: {path}: not a file or a pipe")
+    if len(data) > OBS_LIMIT:
+        raise UsageError(f"--obs: {path}: more than {OBS_LIMIT} bytes (an observation is small)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise UsageError(f"--obs: {path}: not UTF-8 text") from e
+
+
 def run(args: argparse.Namespace) -> int:
     import datetime as dt
 
     from pipeline.cli import UsageError
     from pipeline.deploy.runtime import BundleError, load_controller
 
-    text = Path(args.obs[1:]).read_text() if args.obs.startswith("@") else args.obs
+    text = _read_obs(Path(args.obs[1:])) if args.obs.startswith("@") else args.obs
     try:
         obs = json.loads(text)
     except json.JSONDecodeError as e:

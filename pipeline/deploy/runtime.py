@@ -19,11 +19,15 @@ import datetime as dt
 import hashlib
 import json
 import math
+import numbers
+import re
+import stat
 from pathlib import Path
 from typing import Any
-from zoneinfo import ZoneInfo
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
+from pydantic import ValidationError
 
 from pipeline.constants import STEP_MINUTES
 from pipeline.hvac import agent_io
@@ -47,19 +51,65 @@ class BundleError(ValueError):
     """A bundle that cannot be trusted: a file missing or changed, a bad bundle.json."""
 
 
+MAX_FILE_BYTES = 64 << 20  # the largest file a bundle holds (policy.onnx is ~100 KB)
+_SUMS_LINE = re.compile(r"^([0-9a-fA-F]{64}) [ *](.+)$")  # sha256sum's text and binary forms
+
+
+def read_file(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
+    """A bundle's file, read only if it is a regular file under `limit` bytes: a FIFO would
+    hang the loader and a link to /dev/zero would fill its memory."""
+    try:
+        st = path.stat()
+    except FileNotFoundError as e:
+        raise BundleError(f"{path}: missing") from e
+    except OSError as e:
+        raise BundleError(f"{path}: cannot be read ({e.strerror})") from e
+    if not stat.S_ISREG(st.st_mode):
+        raise BundleError(f"{path}: not a regular file (a device, FIFO or socket?)")
+    if st.st_size > limit:
+        raise BundleError(f"{path}: {st.st_size} bytes, more than a bundle file may hold ({limit})")
+    with path.open("rb") as f:
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise BundleError(f"{path}: grew past {limit} bytes while it was read")
+    return data
+
+
 def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return hashlib.sha256(read_file(path)).hexdigest()
+
+
+def _checksums(folder: Path) -> dict[str, str]:
+    """SHA256SUMS as sha256sum writes it (text `  ` or binary ` *` form, blank lines allowed):
+    plain file names of this folder only."""
+    sums = folder / CHECKSUMS
+    if not sums.exists():
+        raise BundleError(f"{folder}: no {CHECKSUMS}")
+    try:
+        text = read_file(sums).decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BundleError(f"{sums}: not UTF-8 text") from e
+    listed: dict[str, str] = {}
+    for i, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        m = _SUMS_LINE.match(line.rstrip("\r"))
+        if m is None:
+            raise BundleError(
+                f"{sums}, line {i}: expected '<sha256>  <file name>', got {line[:80]!r}"
+            )
+        digest, name = m.group(1).lower(), m.group(2)
+        if name in ("", ".", "..") or "/" in name or "\\" in name:
+            raise BundleError(f"{sums}, line {i}: {name!r} is not a file name of the bundle")
+        listed[name] = digest
+    if not listed:
+        raise BundleError(f"{sums}: lists no file")
+    return listed
 
 
 def verify(folder: Path) -> None:
     """Every file listed in SHA256SUMS is there and unchanged (and nothing else is unlisted)."""
-    sums = folder / CHECKSUMS
-    if not sums.exists():
-        raise BundleError(f"{folder}: no {CHECKSUMS}")
-    listed = {}
-    for line in sums.read_text().splitlines():
-        digest, _, name = line.partition("  ")
-        listed[name] = digest
+    listed = _checksums(folder)
     for name, digest in listed.items():
         f = folder / name
         if not f.exists():
@@ -123,11 +173,11 @@ class DeployedController:
             reasons.append(f"{role}: missing")
             return None
         raw = obs[role]
-        try:
-            v = float(raw)
-        except (TypeError, ValueError):
+        # a real number only: "74", true and "8_8" are not readings, whatever float() says
+        if isinstance(raw, bool | np.bool_) or not isinstance(raw, numbers.Real):
             reasons.append(f"{role}: not a number ({raw!r})")
             return None
+        v = float(raw)
         if not math.isfinite(v):
             reasons.append(f"{role}: not finite ({raw!r})")
             return None
@@ -249,18 +299,92 @@ class DeployedController:
 
 
 def load_controller(path: str | Path) -> DeployedController:
-    """Load a bundle folder; its checksums are verified first (BundleError when they fail)."""
+    """Load a bundle folder: its checksums verified first, then every value of bundle.json
+    and the ONNX model checked (BundleError, one line, when anything fails). SHA256SUMS is a
+    checksum, not a signature, so what it vouches for is validated too."""
     import onnxruntime as ort
 
     folder = Path(path)
+    if not folder.is_dir():
+        raise BundleError(f"{folder}: not a bundle folder")
     verify(folder)
-    try:
-        spec = json.loads((folder / "bundle.json").read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise BundleError(f"{folder / 'bundle.json'}: {e}") from e
+    spec = _spec(folder)
+    policy = folder / spec["policy"]
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = opts.inter_op_num_threads = 1  # one small MLP: threads cost more
-    session = ort.InferenceSession(
-        str(folder / spec["policy"]), opts, providers=["CPUExecutionProvider"]
-    )
+    opts.log_severity_level = 4  # its own errors come back as the one line below
+    try:
+        session = ort.InferenceSession(read_file(policy), opts, providers=["CPUExecutionProvider"])
+    except Exception as e:  # onnxruntime raises its own types for a corrupt model
+        first = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise BundleError(f"{policy}: not a loadable ONNX model ({first})") from e
+    inputs, outputs = session.get_inputs(), session.get_outputs()
+    if len(inputs) != 1 or inputs[0].shape[-1] != agent_io.N_OBS or not outputs:
+        raise BundleError(
+            f"{policy}: expected one input of {agent_io.N_OBS} observations, got "
+            f"{[(i.name, i.shape) for i in inputs]}"
+        )
     return DeployedController(folder, spec, session)
+
+
+def _spec(folder: Path) -> dict[str, Any]:
+    """bundle.json, every key the runtime reads checked: bounds finite and ordered (the site
+    file's own rules), a real time zone, known units, finite ordered plausible ranges."""
+    where = folder / "bundle.json"
+    try:
+        spec = json.loads(read_file(where).decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise BundleError(f"{where}: not JSON ({e})") from e
+    if not isinstance(spec, dict):
+        raise BundleError(f"{where}: expected an object of keys, got {type(spec).__name__}")
+    missing = [
+        k
+        for k in ("policy", "timezone", "comfort", "actuators", "units", "plausible_ranges")
+        if k not in spec
+    ]
+    if missing:
+        raise BundleError(f"{where}: missing key(s) {', '.join(missing)}")
+    try:
+        Comfort.model_validate(spec["comfort"], strict=True)
+        Actuators.model_validate(spec["actuators"], strict=True)
+    except ValidationError as e:
+        err = e.errors()[0]
+        key = ".".join(str(x) for x in err["loc"]) or "value"
+        section = "comfort" if "comfort" in str(e.title).lower() else "actuators"
+        raise BundleError(f"{where}: {section}.{key}: {err['msg']}") from e
+    tz = spec["timezone"]
+    try:
+        if not isinstance(tz, str) or not tz:
+            raise ValueError(tz)
+        ZoneInfo(tz)
+    except (ValueError, KeyError, OSError, ZoneInfoNotFoundError) as e:
+        raise BundleError(f"{where}: timezone: {tz!r} is not an IANA time zone") from e
+    policy = spec["policy"]
+    if not isinstance(policy, str) or "/" in policy or policy in ("", ".", ".."):
+        raise BundleError(f"{where}: policy: {policy!r} is not a file name of the bundle")
+    units, ranges = spec["units"], spec["plausible_ranges"]
+    if not isinstance(units, dict) or not isinstance(ranges, dict):
+        raise BundleError(f"{where}: units and plausible_ranges must be objects")
+    for role in INPUT_ROLES:
+        unit, rng = units.get(role), ranges.get(role)
+        try:
+            to_si(np.array(0.0), str(unit))
+        except ValueError as e:
+            raise BundleError(f"{where}: units.{role}: {e}") from e
+        ok = (
+            isinstance(rng, list)
+            and len(rng) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in rng)
+            and all(math.isfinite(v) for v in rng)
+            and rng[0] < rng[1]
+        )
+        if not ok:
+            raise BundleError(
+                f"{where}: plausible_ranges.{role}: expected [low, high], finite, low < high, got {rng!r}"
+            )
+    for role, si_unit in OUTPUTS.values():
+        try:
+            to_si(np.array(0.0), str(units.get(role, si_unit)))
+        except ValueError as e:
+            raise BundleError(f"{where}: units.{role}: {e}") from e
+    return spec

@@ -30,7 +30,10 @@ class SiteFileError(ValueError):
 class _Strict(BaseModel):
     # a field's docstring is its description: the site-file reference (docs/) is generated
     # from these models, so it cannot drift from the code
-    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
+    # no key of a site file is infinite or NaN: a bound of inf or a gain of nan is a typo
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, use_attribute_docstrings=True, allow_inf_nan=False
+    )
 
 
 class SiteInfo(_Strict):
@@ -46,7 +49,7 @@ class SiteInfo(_Strict):
     def _known_zone(cls, v: str) -> str:
         try:
             ZoneInfo(v)
-        except (ZoneInfoNotFoundError, ValueError) as e:
+        except (ZoneInfoNotFoundError, ValueError, OSError) as e:  # "America": a folder
             raise ValueError(
                 f"unknown time zone {v!r} (expected an IANA name such as 'America/New_York')"
             ) from e
@@ -129,34 +132,56 @@ class Regime(_Strict):
 class Comfort(_Strict):
     """The comfort bounds by local time (the paper's Table 2)."""
 
-    occupied_start_hour: float = 6.0
+    occupied_start_hour: float = Field(default=6.0, ge=0, le=24)
     """local hour the occupied band starts"""
-    occupied_end_hour: float = 18.0
+    occupied_end_hour: float = Field(default=18.0, ge=0, le=24)
     """local hour the occupied band ends"""
-    occupied_low_c: float = 21.7
+    occupied_low_c: float = Field(default=21.7, ge=-20, le=50)
     """lower bound while occupied [°C]"""
-    occupied_high_c: float = 24.0
+    occupied_high_c: float = Field(default=24.0, ge=-20, le=50)
     """upper bound while occupied [°C]"""
-    unoccupied_low_c: float = 18.3
+    unoccupied_low_c: float = Field(default=18.3, ge=-20, le=50)
     """lower bound while unoccupied [°C]"""
-    unoccupied_high_c: float = 26.7
+    unoccupied_high_c: float = Field(default=26.7, ge=-20, le=50)
     """upper bound while unoccupied [°C]"""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Comfort:
+        if self.occupied_start_hour >= self.occupied_end_hour:
+            raise ValueError("occupied_start_hour must be before occupied_end_hour")
+        if self.occupied_low_c >= self.occupied_high_c:
+            raise ValueError("occupied_low_c must be below occupied_high_c")
+        if self.unoccupied_low_c >= self.unoccupied_high_c:
+            raise ValueError("unoccupied_low_c must be below unoccupied_high_c")
+        return self
 
 
 class Actuators(_Strict):
     """The AHU's equipment bounds (the paper's Table 2): every controller's output is clipped
     to them."""
 
-    supply_airflow_min_occupied_m3s: float = 0.09
+    supply_airflow_min_occupied_m3s: float = Field(default=0.09, ge=0, le=1000)
     """the least supply airflow while occupied [m³/s]"""
-    supply_airflow_max_m3s: float = 0.28
+    supply_airflow_max_m3s: float = Field(default=0.28, gt=0, le=1000)
     """the most supply airflow [m³/s]; also the fan's design airflow"""
-    supply_temp_min_c: float = 12.8
+    supply_temp_min_c: float = Field(default=12.8, ge=-20, le=80)
     """the lowest supply-air temperature [°C]"""
-    supply_temp_max_c: float = 32.2
+    supply_temp_max_c: float = Field(default=32.2, ge=-20, le=80)
     """the highest supply-air temperature [°C]"""
-    min_outdoor_airflow_m3s: float = 0.03
+    min_outdoor_airflow_m3s: float = Field(default=0.03, ge=0, le=1000)
     """the minimum outdoor air while occupied [m³/s]"""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Actuators:
+        if self.supply_airflow_min_occupied_m3s > self.supply_airflow_max_m3s:
+            raise ValueError(
+                "supply_airflow_min_occupied_m3s must not exceed supply_airflow_max_m3s"
+            )
+        if self.min_outdoor_airflow_m3s > self.supply_airflow_max_m3s:
+            raise ValueError("min_outdoor_airflow_m3s must not exceed supply_airflow_max_m3s")
+        if self.supply_temp_min_c >= self.supply_temp_max_c:
+            raise ValueError("supply_temp_min_c must be below supply_temp_max_c")
+        return self
 
 
 class PlantSettings(_Strict):

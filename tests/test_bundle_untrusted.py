@@ -1,0 +1,230 @@
+"""The bundle as untrusted input (issue 22, family 6). SHA256SUMS is a checksum, not a
+signature: whoever can write the folder can rewrite it. So every value the runtime reads is
+validated, and a bundle with bad content refuses to load with one line; whatever loads, `act`
+returns finite setpoints inside the bundle's bounds."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from pipeline.deploy.bundle import write_checksums
+from pipeline.deploy.runtime import BundleError, load_controller
+from tests.control_fixtures import small_bundle
+
+NOW = dt.datetime(2025, 7, 15, 16, 0, tzinfo=dt.UTC)
+GOOD = {
+    "zone_temp": 74.0,
+    "outdoor_temp": 88.0,
+    "solar": 420.0,
+    "occupancy": 3,
+    "timestamp": "2025-07-15T11:55:00",
+}
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return small_bundle(tmp_path_factory.mktemp("b") / "current")
+
+
+def _copy(bundle: Path, tmp: Path, change=None, resum: bool = True) -> Path:
+    """A copy of the bundle with bundle.json changed, its SHA256SUMS rewritten to match (as
+    anyone who can write the folder can)."""
+    out = tmp / "copy"
+    shutil.copytree(bundle, out)
+    if change is not None:
+        spec = json.loads((out / "bundle.json").read_text())
+        change(spec)
+        (out / "bundle.json").write_text(json.dumps(spec))
+    if resum:
+        (out / "SHA256SUMS").unlink()
+        write_checksums(out)
+    return out
+
+
+def _set(path: str, value):
+    def change(spec: dict) -> None:
+        *parents, key = path.split(".")
+        d = spec
+        for k in parents:
+            d = d[k]
+        if value is KeyError:
+            del d[key]
+        else:
+            d[key] = value
+
+    return change
+
+
+BAD = [
+    ("actuators.supply_airflow_max_m3s", float("nan"), "actuators.supply_airflow_max_m3s"),
+    ("actuators.supply_temp_max_c", float("inf"), "actuators.supply_temp_max_c"),
+    ("actuators.min_outdoor_airflow_m3s", -0.1, "actuators.min_outdoor_airflow_m3s"),
+    ("actuators.supply_temp_min_c", 40.0, "supply_temp_min_c must be below supply_temp_max_c"),
+    ("comfort.occupied_low_c", 30.0, "occupied_low_c must be below occupied_high_c"),
+    ("comfort.occupied_end_hour", "18", "comfort.occupied_end_hour"),
+    ("timezone", "America", "timezone: 'America' is not an IANA time zone"),
+    ("timezone", 5, "timezone: 5 is not an IANA time zone"),
+    ("units.zone_temp", "kelvins", "units.zone_temp: unknown unit 'kelvins'"),
+    ("plausible_ranges.zone_temp", [50, 0], "plausible_ranges.zone_temp: expected [low, high]"),
+    ("plausible_ranges.solar", [0, float("inf")], "plausible_ranges.solar"),
+    ("policy", "../policy.onnx", "policy: '../policy.onnx' is not a file name"),
+    ("actuators", KeyError, "missing key(s) actuators"),
+]
+
+
+@pytest.mark.parametrize(("key", "value", "named"), BAD, ids=[b[0] + "=" + repr(b[1]) for b in BAD])
+def test_bad_content_refuses_to_load_in_one_line(bundle, tmp_path, key, value, named) -> None:
+    with pytest.raises(BundleError) as e:
+        load_controller(_copy(bundle, tmp_path, _set(key, value)))
+    assert named in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_a_list_for_bundle_json_and_a_corrupt_policy_refuse(bundle, tmp_path) -> None:
+    out = _copy(bundle, tmp_path, resum=False)
+    (out / "bundle.json").write_text("[1, 2]")
+    (out / "SHA256SUMS").unlink()
+    write_checksums(out)
+    with pytest.raises(BundleError, match="expected an object of keys, got list"):
+        load_controller(out)
+    out2 = _copy(bundle, tmp_path / "2", resum=False)
+    (out2 / "policy.onnx").write_bytes(b"\x08\x07garbage" * 10)
+    (out2 / "SHA256SUMS").unlink()
+    write_checksums(out2)
+    with pytest.raises(BundleError, match="policy.onnx: not a loadable ONNX model"):
+        load_controller(out2)
+
+
+def test_sha256sums_in_binary_form_or_with_blank_lines_loads(bundle, tmp_path) -> None:
+    out = _copy(bundle, tmp_path, resum=False)
+    lines = (out / "SHA256SUMS").read_text().splitlines()
+    binary = [ln.replace("  ", " *", 1) for ln in lines]  # sha256sum -b
+    (out / "SHA256SUMS").write_text("\n" + "\n\n".join(binary) + "\n\n")
+    assert load_controller(out).act(GOOD, now=NOW)["decided_by"] == "policy"
+    (out / "SHA256SUMS").write_text("not a checksum line\n")
+    with pytest.raises(BundleError, match=r"SHA256SUMS, line 1: expected '<sha256>  <file name>'"):
+        load_controller(out)
+
+
+@pytest.mark.parametrize("what", ["fifo", "dev_zero"])
+def test_special_files_in_a_bundle_refuse_at_once(bundle, tmp_path, what) -> None:
+    out = _copy(bundle, tmp_path)
+    (out / "policy.onnx").unlink()
+    if what == "fifo":
+        os.mkfifo(out / "policy.onnx")
+    else:
+        (out / "policy.onnx").symlink_to("/dev/zero")
+    t0 = time.monotonic()
+    with pytest.raises(BundleError, match="not a regular file"):
+        load_controller(out)
+    assert time.monotonic() - t0 < 5
+
+
+@pytest.mark.parametrize("value", ["74", True, "8_8", [74], None, {"v": 74}])
+def test_only_real_numbers_count(bundle, value) -> None:
+    out = load_controller(bundle).act(GOOD | {"zone_temp": value}, now=NOW)
+    assert out["decided_by"] == "fallback" and out["reasons"][0].startswith(
+        "zone_temp: not a number"
+    )
+
+
+def test_cli_act_on_a_bad_bundle_is_one_line(bundle, tmp_path, capsys) -> None:
+    from pipeline.cli import main
+
+    bad = _copy(bundle, tmp_path, _set("actuators.supply_airflow_max_m3s", -1.0))
+    rc = main(["act", "--bundle", str(bad), "--obs", json.dumps(GOOD), "--now", NOW.isoformat()])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "actuators.supply_airflow_max_m3s" in err[0]
+
+
+def test_cli_act_obs_from_a_fifo_with_no_writer_ends(bundle, tmp_path, capsys) -> None:
+    from pipeline.cli import main
+
+    os.mkfifo(tmp_path / "obs")
+    t0 = time.monotonic()
+    rc = main(["act", "--bundle", str(bundle), "--obs", f"@{tmp_path / 'obs'}"])
+    assert rc == 2 and time.monotonic() - t0 < 5  # an empty pipe is not JSON
+    assert "--obs: not JSON" in capsys.readouterr().err
+
+
+# --- schema fuzzing: >= 1,000 drawn bundle.json files ------------------------------------
+
+NUMBERS = st.one_of(
+    st.floats(0, 40),  # plausible values too, so that many drawn bundles load and act
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**6), 10**6),
+    st.sampled_from([0, 0.0, -0.0, 1e308, -1e-308]),
+    st.text(max_size=4),
+    st.booleans(),
+    st.none(),
+    st.lists(st.floats(), max_size=3),
+)
+KEYS = st.sampled_from(
+    [
+        "actuators.supply_airflow_min_occupied_m3s",
+        "actuators.supply_airflow_max_m3s",
+        "actuators.supply_temp_min_c",
+        "actuators.supply_temp_max_c",
+        "actuators.min_outdoor_airflow_m3s",
+        "comfort.occupied_start_hour",
+        "comfort.occupied_end_hour",
+        "comfort.occupied_low_c",
+        "comfort.occupied_high_c",
+        "comfort.unoccupied_low_c",
+        "comfort.unoccupied_high_c",
+        "plausible_ranges.zone_temp",
+        "plausible_ranges.outdoor_temp",
+        "units.zone_temp",
+        "units.supply_airflow",
+        "timezone",
+        "policy",
+    ]
+)
+OBS = st.fixed_dictionaries(
+    {
+        k: st.one_of(st.floats(-1e3, 1e3), st.just(GOOD[k]))
+        for k in ("zone_temp", "outdoor_temp", "solar")
+    }
+)
+
+
+@settings(
+    max_examples=1000,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(st.lists(st.tuples(KEYS, NUMBERS), min_size=1, max_size=3), OBS)
+def test_any_bundle_json_loads_safely_or_refuses(bundle, tmp_path_factory, changes, obs) -> None:
+    """Drawn changes to bundle.json (SHA256SUMS rewritten to match): the load is refused with
+    a BundleError, or every act output is finite and inside the bounds the bundle states."""
+    tmp = tmp_path_factory.mktemp("fuzz")
+
+    def change(spec: dict) -> None:
+        for key, value in changes:
+            _set(key, value)(spec)
+
+    folder = _copy(bundle, tmp, change)
+    try:
+        controller = load_controller(folder)
+    except BundleError as e:
+        assert "\n" not in str(e)
+        event("refused")
+        shutil.rmtree(tmp)
+        return
+    event("loaded")
+    lim = controller.limits
+    out = controller.act(GOOD | obs, now=NOW)
+    q, q_out, t = out["supply_airflow_m3s"], out["outdoor_airflow_m3s"], out["supply_temp_c"]
+    assert all(math.isfinite(v) for v in (q, q_out, t))
+    assert 0.0 <= q <= lim.supply_airflow_max_m3s and 0.0 <= q_out <= q + 1e-12
+    assert lim.supply_temp_min_c <= t <= lim.supply_temp_max_c
+    shutil.rmtree(tmp)
