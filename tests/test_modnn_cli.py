@@ -82,18 +82,20 @@ def test_site_model_fit_settings_reach_the_config(tmp_path: Path) -> None:
         ("seed = 3\n", "model.fit.seed: not a model setting"),  # the --seed flag's
         ("batch_size = 1.5\n", "model.fit.batch_size: expected int"),
         ("thermal_mass = 1\n", "model.fit.thermal_mass: expected bool"),
-        ("encoder_teacher_ratio = 2.0\n", "model.fit: encoder_teacher_ratio must be in [0, 1]"),
+        (
+            "encoder_teacher_ratio = 2.0\n",
+            "model.fit: encoder_teacher_ratio must be in [0.0, 1.0], got 2.0",
+        ),
     ],
 )
 def test_bad_site_model_fit_settings_name_the_key(tmp_path: Path, table: str, message: str) -> None:
-    from pipeline.cli import UsageError
-    from pipeline.cli.fit import _site_model_changes
-    from pipeline.site.config import load_site
+    """Refused when the site file is read, so every command says so, not only `fit`."""
+    from pipeline.site.config import SiteFileError, load_site
 
     site = _site_with(tmp_path, table)
-    with pytest.raises(UsageError, match=re.escape(message)) as e:
-        _site_model_changes(load_site(site), site)
-    assert str(site) in str(e.value)
+    with pytest.raises(SiteFileError, match=re.escape(message)) as e:
+        load_site(site)
+    assert str(e.value).startswith(str(site)) and "\n" not in str(e.value)
 
 
 def test_the_model_asset_takes_the_same_site_settings_as_the_fit_command() -> None:
@@ -123,7 +125,8 @@ def test_the_model_asset_takes_the_same_site_settings_as_the_fit_command() -> No
 @pytest.mark.parametrize(
     ("fit_table", "cause"),
     [
-        ("alpha = inf", "the training loss is not finite at epoch 1 (alpha inf"),
+        ("alpha = inf", "model.fit: alpha must be a finite number, got inf"),
+        ("lr = 1e30", "model.fit: lr must be in [0.0, 10.0], got 1e+30"),
         ("max_train_windows = 0", "max_train_windows = 0: no window to train on"),
     ],
 )

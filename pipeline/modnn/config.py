@@ -15,6 +15,7 @@ epochs, encoder 96, decoder 96, early-stopping patience 10). The variant flags a
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
@@ -36,6 +37,34 @@ VARIANT_PRIORS: dict[str, frozenset[str]] = {
 CONSTRAINED_VARIANTS: tuple[str, ...] = tuple(
     v for v in VARIANTS if CONSTRAINT in VARIANT_PRIORS[v]
 )
+
+
+# The stated range of every numeric setting: a site file's [model.fit] or a flag outside it
+# is one line, not a traceback or a fit that learns nothing at exit 0.
+BOUNDS: dict[str, tuple[float, float]] = {
+    "fa_hidden": (1, 4096),
+    "fb_hidden": (1, 4096),
+    "fe_hidden": (1, 4096),
+    "lstm_hidden": (1, 4096),
+    "fb_slope_max": (0.5, 1000.0),
+    "encoder_len": (1, 96 * 60),
+    "decoder_len": (1, 96 * 60),
+    "alpha": (0.0, 1e6),
+    "encoder_teacher_ratio": (0.0, 1.0),
+    "hvac_off_weight": (0.0, 1e6),
+    "hvac_off_w": (0.0, 1e9),
+    "lr": (0.0, 10.0),
+    "epochs": (1, 100_000),
+    "patience": (1, 100_000),
+    "batch_size": (1, 1 << 20),
+    "weight_decay": (0.0, 10.0),
+    "grad_clip": (0.0, 1e6),
+    "seed": (0, 2**32 - 1),
+    "threads": (1, 1024),
+    "max_train_seconds": (0.0, 1e9),
+    "max_train_windows": (0, 1 << 40),  # 0 is refused by the fit itself (FitFailed)
+}
+OPTIONAL = {"max_train_seconds", "max_train_windows"}
 
 
 @dataclass(frozen=True)
@@ -88,13 +117,16 @@ class ModelConfig:
             raise ValueError(
                 f"unknown variant {self.variant!r} (expected one of {', '.join(VARIANTS)})"
             )
-        for name in ("encoder_len", "decoder_len", "epochs", "batch_size", "threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.fb_slope_max < 0.5:
-            raise ValueError(f"fb_slope_max must be >= 0.5, got {self.fb_slope_max}")
-        if not 0.0 <= self.encoder_teacher_ratio <= 1.0:
-            raise ValueError("encoder_teacher_ratio must be in [0, 1]")
+        for name, (lo, hi) in BOUNDS.items():
+            v = getattr(self, name)
+            if v is None and name in OPTIONAL:
+                continue
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v}")
+            if not lo <= v <= hi:
+                raise ValueError(f"{name} must be in [{lo}, {hi}], got {v}")
+        if self.lr <= 0:
+            raise ValueError(f"lr must be > 0, got {self.lr:g}")
 
     @property
     def structure(self) -> bool:

@@ -10,10 +10,18 @@ from __future__ import annotations
 import datetime as dt
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from pipeline.constants import TRV_LEVELS_KW
 from pipeline.site.units import ROLE_QUANTITY, UNIT_QUANTITY, default_range
@@ -121,7 +129,17 @@ class Regime(_Strict):
     name: str = Field(min_length=1)
     """the regime's name, as the clean table's `regime` column shows it"""
     start: dt.date | dt.datetime
-    """its first local day (or instant)"""
+    """its first local day (or local date-time, without an offset: the site's clock)"""
+
+    @field_validator("start")
+    @classmethod
+    def _local(cls, v: dt.date | dt.datetime) -> dt.date | dt.datetime:
+        if isinstance(v, dt.datetime) and v.tzinfo is not None:
+            raise ValueError(
+                f"{v.isoformat()} has an offset: a regime starts on the site's local clock "
+                "(give a date, or a date-time without an offset)"
+            )
+        return v
 
     @property
     def start_date(self) -> dt.datetime:
@@ -232,10 +250,21 @@ class ModelSettings(_Strict):
     """the consistency gate's bar on the rolling test MAE [°C]"""
     load_levels_kw: tuple[float, ...] = TRV_LEVELS_KW
     """the HVAC load levels of the temperature-response-violation sweep [kW]"""
-    fit: dict[str, bool | int | float] = {}
+    # inf and nan pass here so that ModelConfig's own check names the setting and its range
+    fit: dict[str, bool | int | Annotated[float, AllowInfNan(True)]] = {}
     """`[model.fit]`: model settings (fields of `pipeline/modnn/config.py`'s ModelConfig) for
     this site's fits, e.g. `fb_slope_max = 10.0`; names and types are checked. Empty: the
     defaults. The variant, seed and threads are the CLI's flags."""
+
+    @field_validator("fit")
+    @classmethod
+    def _fit_checked(cls, v: dict[str, Any]) -> dict[str, Any]:
+        """Names, types and the stated ranges (ModelConfig's BOUNDS), checked when the site file
+        is read, so every command refuses a bad `[model.fit]` and not only `fit`."""
+        from pipeline.modnn.config import site_fit_changes
+
+        site_fit_changes(v)  # its messages name the key (model.fit.KEY), as load_site shows
+        return v
 
 
 class Cleaning(_Strict):
@@ -399,13 +428,32 @@ def _loc(err: Any) -> str:
     return ".".join(str(p) for p in err["loc"]) or "(top level)"
 
 
+SITE_FILE_LIMIT = 1 << 20  # a site file is a few KB
+
+
 def load_site(path: str | Path) -> SiteConfig:
     """Read and validate a site file; raise SiteFileError naming the file and key on any problem."""
     path = Path(path)
+    if path.is_dir():
+        raise SiteFileError(f"{path}: is a directory (expected a site file, TOML)")
+    if path.exists() and not path.is_file():
+        raise SiteFileError(f"{path}: not a regular file (expected a site file, TOML)")
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        with path.open("rb") as f:
+            data = f.read(SITE_FILE_LIMIT + 1)
     except FileNotFoundError as e:
         raise SiteFileError(f"{path}: site file not found") from e
+    except OSError as e:
+        raise SiteFileError(f"{path}: cannot be read ({e.strerror})") from e
+    if len(data) > SITE_FILE_LIMIT:
+        raise SiteFileError(f"{path}: more than {SITE_FILE_LIMIT >> 20} MiB: not a site file")
+    try:
+        raw = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise SiteFileError(
+            f"{path}, line {line}: not UTF-8 text (save the site file as UTF-8)"
+        ) from e
     except tomllib.TOMLDecodeError as e:
         raise SiteFileError(f"{path}: not valid TOML: {e}") from e
     try:
@@ -414,5 +462,7 @@ def load_site(path: str | Path) -> SiteConfig:
         first = e.errors()[0]
         msg = first["msg"].removeprefix("Value error, ")
         extra = f" (and {e.error_count() - 1} more problem(s))" if e.error_count() > 1 else ""
-        raise SiteFileError(f"{path}: {_loc(first)}: {msg}{extra}") from e
+        loc = _loc(first)
+        where = msg if msg.startswith(loc) else f"{loc}: {msg}"  # a message naming its key
+        raise SiteFileError(f"{path}: {where}{extra}") from e
     return cfg.model_copy(update={"source_path": str(path)})
