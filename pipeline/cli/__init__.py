@@ -53,6 +53,43 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+MAX_DAYS = 36_600  # a hundred years: more is a typo, and overflows pandas' timestamps
+MAX_SEED = 2**32 - 1  # numpy's and torch's seeds
+
+
+def days(text: str) -> float:
+    """An argparse type: a finite number of days in (0, MAX_DAYS]."""
+    value = positive_float(text)
+    if value > MAX_DAYS:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_DAYS} days, got {text!r}")
+    return value
+
+
+def whole_days(text: str) -> int:
+    """An argparse type: a whole number of days in [1, MAX_DAYS]."""
+    value = bounded_int(1, MAX_DAYS)(text)
+    return value
+
+
+def seed(text: str) -> int:
+    """An argparse type: a seed in [0, 2**32 - 1]."""
+    return bounded_int(0, MAX_SEED)(text)
+
+
+def bounded_int(lo: int, hi: int):  # type: ignore[no-untyped-def]
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [{lo}, {hi}], got {text!r}")
+        return value
+
+    parse.__name__ = "whole number"
+    return parse
+
+
 def positive_float(text: str) -> float:
     """An argparse type: a finite number > 0 (so `inf`, `nan` and `0` are refused)."""
     try:
@@ -92,6 +129,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # --help (0) or a one-line argument error (2)
         return int(e.code or 0)
     try:
+        from pipeline.cli import outputs
+
+        outputs.check(args)  # before the work: a bad output path is not found after it
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -5,13 +5,13 @@ seconds per asset, which steps were re-used from the cache, and how to open the 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from pipeline import paths
+from pipeline.cli.outputs import write_json
 
 
 def add_parser(sub: Any) -> None:
@@ -158,8 +158,7 @@ def run(args: argparse.Namespace) -> int:
     s["success"] = bool(result.success)
     _print(s)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(s, indent=1, default=str))
+        write_json(args.json, s)
     if not result.success:
         failed = [str(e.step_key) for e in result.all_events if e.is_step_failure]
         print(

@@ -4,11 +4,12 @@ one built for the seed) against the Guideline-36 baseline in closed loop on the 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from pipeline.cli import seed, whole_days
+from pipeline.cli.outputs import write_json
 from pipeline.cli.train_agent import agent_config
 
 
@@ -17,8 +18,8 @@ def add_parser(sub: Any) -> None:
         "evaluate-controller",
         help="closed-loop evaluation of the agent against the baseline on held-out days",
     )
-    p.add_argument("--days", type=int, default=14, help="held-out days (default 14)")
-    p.add_argument("--seed", type=int, default=0, help="the agent's seed")
+    p.add_argument("--days", type=whole_days, default=14, help="held-out days (default 14)")
+    p.add_argument("--seed", type=seed, default=0, help="the agent's seed")
     p.add_argument("--json", type=Path, metavar="PATH", help="write the evaluation JSON here")
     p.set_defaults(func=run)
 
@@ -47,6 +48,5 @@ def run(args: argparse.Namespace) -> int:
         f"{ev['baseline_violation_ch_per_day']:.3f} degC*h/day"
     )
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(ev, indent=1, default=str))
+        write_json(args.json, ev)
     return 0

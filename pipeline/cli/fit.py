@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from pipeline.cli import UsageError, positive_float
+from pipeline.cli import UsageError, days, seed
+from pipeline.cli.outputs import write_json
 from pipeline.modnn.config import VARIANTS
 
 
@@ -33,11 +33,11 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument(
         "--data", required=True, nargs="+", type=Path, metavar="FILE", help="trend export(s)"
     )
-    p.add_argument("--train-days", required=True, type=positive_float)
-    p.add_argument("--val-days", required=True, type=positive_float)
-    p.add_argument("--test-days", required=True, type=positive_float)
+    p.add_argument("--train-days", required=True, type=days)
+    p.add_argument("--val-days", required=True, type=days)
+    p.add_argument("--test-days", required=True, type=days)
     p.add_argument("--variant", default="pimodnn", choices=VARIANTS)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument(
         "--seeds",
         type=_seed_list,
@@ -161,8 +161,7 @@ def run_fit(args: argparse.Namespace) -> int:
     except FitFailed as e:  # exit 2 naming the cause; no model was saved or registered
         raise UsageError(f"{args.site or 'fit'}: {e}") from e
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2, default=str))
+        write_json(args.json, out)
     return 0
 
 

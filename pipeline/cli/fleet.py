@@ -25,6 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from pipeline import paths
+from pipeline.cli import seed
+from pipeline.cli.outputs import write_json
 
 # A fleet demo that fits a 2-core machine: shorter simulation, spans and SAC run than the
 # single-site demo (`full` keeps the demo's defaults).
@@ -79,7 +81,7 @@ def add_parser(sub: Any) -> None:
         "full: the single-site demo's settings; smoke: test-sized, with the accuracy and "
         "comfort gates opened in the site files so every asset runs",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the fleet's buildings")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the fleet's buildings")
     p.add_argument(
         "--timeout", type=float, default=120.0, metavar="MIN", help="give up after MIN minutes"
     )
@@ -380,8 +382,7 @@ def _run_fleet(
     }
     _print(result, table)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1, default=str))
+        write_json(args.json, result)
     if not result["success"]:
         failed = [k for k, t in times.items() if t["outcome"] not in {"SUCCESS", "GATED"}]
         print(f"thermopilot fleet demo: runs not green: {', '.join(failed)}", file=sys.stderr)

@@ -4,9 +4,10 @@ raw exports -> clean 15-minute table."""
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
+
+from pipeline.cli.outputs import write_json
 
 
 def _seconds(text: str) -> float:
@@ -73,8 +74,7 @@ def run(args: argparse.Namespace) -> int:
     }
     _print_summary(summary, out, parquet)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2, default=str))
+        write_json(args.json, out)
     return 0
 
 

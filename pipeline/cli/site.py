@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 from pathlib import Path
 from typing import Any
+
+from pipeline.cli import seed, whole_days
+from pipeline.cli.outputs import write_json
 
 
 def _date_or_none(text: str) -> dt.date | None:
@@ -42,7 +44,7 @@ def add_parser(sub: Any) -> None:
         description="Run the virtual office (EnergyPlus) under the Guideline-36-style baseline "
         "and write raw trend exports (long CSV, degF/CFM, change-of-value times).",
     )
-    p.add_argument("--days", type=int, required=True, metavar="N", help="days to simulate")
+    p.add_argument("--days", type=whole_days, required=True, metavar="N", help="days to simulate")
     p.add_argument(
         "--weather",
         default="dulles",
@@ -66,7 +68,7 @@ def add_parser(sub: Any) -> None:
         metavar="DATE",
         help=f"first simulated day (default {DEFAULT_START})",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of gains, excitation and logger")
+    p.add_argument("--seed", type=seed, default=0, help="seed of gains, excitation and logger")
     p.add_argument("--economizer", action="store_true", help="add a dry-bulb economizer")
     p.add_argument(
         "--no-excitation", action="store_true", help="the plain baseline, no perturbations"
@@ -128,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         payload = {**result.report, "files": [str(f) for f in result.files], "rows": result.rows}
-        args.json.write_text(json.dumps(payload, indent=2), encoding="utf-8")
+        write_json(args.json, payload)
         print(f"wrote {args.json}")
     return 0
 
@@ -179,6 +181,6 @@ def run_fleet(args: argparse.Namespace) -> int:
             ],
             "seconds": result.seconds,
         }
-        args.json.write_text(json.dumps(payload, indent=2), encoding="utf-8")
+        write_json(args.json, payload)
         print(f"wrote {args.json}")
     return 0

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
+
+from pipeline.cli import whole_days
+from pipeline.cli.outputs import write_json
 
 
 def _int_list(text: str) -> tuple[int, ...]:
@@ -35,8 +37,8 @@ def add_parser(sub: Any) -> None:
         help="raw exports or a clean_15min parquet",
     )
     p.add_argument("--train-days", required=True, type=_int_list, help="e.g. 7,14,30")
-    p.add_argument("--val-days", required=True, type=int)
-    p.add_argument("--test-days", required=True, type=int)
+    p.add_argument("--val-days", required=True, type=whole_days)
+    p.add_argument("--test-days", required=True, type=whole_days)
     p.add_argument("--seeds", required=True, type=int, help="number of seeds (0..N-1)")
     p.add_argument(
         "--variants",
@@ -95,7 +97,6 @@ def run(args: argparse.Namespace) -> int:
             print(f"- {f['claim']} -> {f['verdict']}: {f['evidence']}")
         print(f"report: {rep['markdown_path']}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=1, default=str))
+        write_json(args.json, out)
     print(f"{len(result.runs)} runs ({result.cached} from cache) in {result.seconds:.0f} s")
     return 0

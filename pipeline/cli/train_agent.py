@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
+
+from pipeline.cli import seed
+from pipeline.cli.outputs import write_json
 
 
 def add_parser(sub: Any) -> None:
@@ -16,7 +18,7 @@ def add_parser(sub: Any) -> None:
         help="train the SAC agent inside the learned model (builds missing upstream assets)",
     )
     p.add_argument("--timesteps", type=int, help="transitions to train on (default: SacConfig)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--json", type=Path, metavar="PATH", help="write the agent's summary here")
     p.set_defaults(func=run)
 
@@ -46,6 +48,5 @@ def run(args: argparse.Namespace) -> int:
     how = "cached" if ref["cached"] else f"trained in {ref['train_seconds']} s"
     print(f"agent: {ref['path']} ({how})")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=1, default=str))
+        write_json(args.json, summary)
     return 0
