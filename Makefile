@@ -78,11 +78,13 @@ validate: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 
 # the Dagster UI with its daemon (sensors, schedules) and the MLflow UI, both on localhost
 ui: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
+	@$(BIN)/python -m pipeline.services.ports 5000:"MLflow UI" 3000:"Dagster UI"
 	mkdir -p $(STATE)/mlflow/artifacts
 	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri sqlite:///$(STATE)/mlflow/mlflow.db --default-artifact-root $(STATE)/mlflow/artifacts & \
 	trap "kill $$!" EXIT; $(BIN)/dagster dev -h 127.0.0.1 -p 3000 -w workspace.yaml
 
 mlflow-ui: $(STAMP)
+	@$(BIN)/python -m pipeline.services.ports 5000:"MLflow UI"
 	$(BIN)/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri sqlite:///$(STATE)/mlflow/mlflow.db --default-artifact-root $(STATE)/mlflow/artifacts
 
 bench: $(STAMP)

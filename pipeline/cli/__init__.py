@@ -39,10 +39,11 @@ class UsageError(Exception):
 def bad_input_errors() -> tuple[type[BaseException], ...]:
     """Exception types that mean "the input is wrong", whichever command raised them.
     Imported on use: the modules that define them are the commands' own dependencies."""
+    from pipeline.services.ports import PortInUse
     from pipeline.site.config import SiteFileError
     from pipeline.trends.read import TrendFileError
 
-    return (UsageError, SiteFileError, TrendFileError)
+    return (UsageError, SiteFileError, TrendFileError, PortInUse)
 
 
 class OneLineParser(argparse.ArgumentParser):

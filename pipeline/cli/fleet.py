@@ -246,6 +246,16 @@ PG_PORT = int(os.environ.get("THERMOPILOT_PG_PORT", "54329"))
 MLFLOW_PORT = int(os.environ.get("THERMOPILOT_MLFLOW_PORT", "5000"))
 
 
+def check_ports(name: str) -> None:
+    """The fixed ports the backend's servers take are free (PortInUse: one line naming the
+    port and who holds it)."""
+    from pipeline.services.ports import require_free
+
+    if name == "postgres":
+        require_free(PG_PORT, "the fleet's PostgreSQL", "THERMOPILOT_PG_PORT")
+        require_free(MLFLOW_PORT, "the fleet's mlflow server", "THERMOPILOT_MLFLOW_PORT")
+
+
 @contextlib.contextmanager
 def backend(name: str, state: Path) -> Iterator[dict[str, str]]:
     """The environment of a backend while it serves: SQLite needs nothing; Postgres starts
@@ -286,6 +296,9 @@ def run_ui(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     state = paths.state_dir()
     os.environ["THERMOPILOT_SITES_DIR"] = str(state / "fleet" / "sites")
+    from pipeline.services.ports import require_free
+
+    require_free(args.port, "Dagster UI", "--port", args.host)
     with backend(args.backend, state) as env:
         dagster = Path(sys.executable).with_name("dagster")
         cmd = [str(dagster), "dev", "-h", args.host, "-p", str(args.port)]
@@ -304,6 +317,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.sites < 1:
         raise UsageError(f"--sites must be at least 1, got {args.sites}")
+    check_ports(args.backend)  # before minutes of simulation, not after
     t0 = time.perf_counter()
     state = paths.state_dir()
     out = state / "fleet"

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.paths import PROJECT_ROOT
+from pipeline.services import ports
 
 DAGSTER_PG_CONFIG = PROJECT_ROOT / "config" / "dagster-postgres.yaml"
 SQLITE_CONFIG = PROJECT_ROOT / "config" / "dagster.yaml"
@@ -216,6 +217,8 @@ def start_pg_server(
 
 def _start(server: PgServer, port: int | None, tries: int, t0: float) -> PgServer:
     root, last = server.root, ""
+    if port is not None:  # a fixed port: nothing else may hold it
+        ports.require_free(port, "PostgreSQL", "THERMOPILOT_PG_PORT", server.host)
     for _ in range(tries):
         server.port = port or free_port()
         opts = (
@@ -270,6 +273,8 @@ def start_mlflow_server(
     workdir.mkdir(parents=True, exist_ok=True)
     artifacts = workdir / "artifacts"
     artifacts.mkdir(exist_ok=True)
+    if port is not None:  # a fixed port: nothing else may hold it
+        ports.require_free(port, "mlflow server", "THERMOPILOT_MLFLOW_PORT")
     port = port or free_port()
     log = workdir / "mlflow-server.log"
     mlflow_bin = Path(sys.executable).parent / "mlflow"
@@ -302,9 +307,15 @@ def start_mlflow_server(
             )
         try:
             with urllib.request.urlopen(f"{server.url}/health", timeout=2) as r:
-                if r.status == 200:
+                if r.status == 200 and ports.owned_by(port, proc.pid):
                     server.seconds_to_start = round(time.perf_counter() - t0, 2)
                     return server
+                if r.status == 200:  # someone else answers on our port
+                    server.stop()
+                    raise ports.PortInUse(
+                        f"port {port} (mlflow server) is answered by {ports.holder(port)}, "
+                        "not the server just started"
+                    )
         except OSError:
             pass
         time.sleep(0.5)
