@@ -178,3 +178,16 @@ def test_a_header_longer_than_64_kib_is_read_whole(tmp_path) -> None:
     rc, summary, err = _ingest(tmp_path, str(p))
     assert rc == 0, err
     assert summary["files"][0]["rows_in"] == 6
+
+
+def test_an_export_of_3000_columns_is_ingested(tmp_path) -> None:
+    """It failed with DuckDB's "Out of Memory" at the 256 MB working limit."""
+    import pandas as pd
+
+    extra = pd.DataFrame("1.0", index=range(6), columns=[f"P{i}" for i in range(3000)])
+    df = pd.concat([wide_frame(periods=6), extra], axis=1)
+    p = tmp_path / "wide3000.csv"
+    df.to_csv(p, index=False)
+    rc, summary, err = _ingest(tmp_path, str(p))
+    assert rc == 0, err
+    assert summary["files"][0]["rows_in"] == 6 and summary["files"][0]["rows_kept"] == 6

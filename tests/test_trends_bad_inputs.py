@@ -430,6 +430,23 @@ def test_line_numbers_stay_true_across_empty_lines(tmp_path: Path) -> None:
     assert p.read_text().splitlines()[8].startswith(df.loc[4, "Time"])
 
 
+@pytest.mark.parametrize("final_cr", [True, False])
+def test_a_cr_only_file_reads_with_true_line_numbers(tmp_path: Path, final_cr: bool) -> None:
+    """An old Mac export (CR alone ends each line), with empty lines, and with or without a
+    CR after the last line: it was a traceback, and its line numbers were off."""
+    site = load_site(wide_site(tmp_path))
+    df = wide_frame(periods=6)
+    df.loc[4, "OA-T"] = "ERR"
+    lines = write_wide(tmp_path, df).read_text().splitlines()
+    body = "\r".join(lines[:2] + ["", "", *lines[2:4], "   ", *lines[4:]])
+    p = tmp_path / "mac.csv"
+    p.write_bytes((body + ("\r" if final_cr else "")).encode())
+    pf = _read(p, site)
+    assert pf.rows_in == 6 and pf.rows_kept == 5
+    assert pf.quarantine["line"].tolist() == [9]  # 6 + 3 blank lines, as with LF
+    assert p.read_bytes().split(b"\r")[8].decode().startswith(df.loc[4, "Time"])
+
+
 def test_parquet_with_typed_timestamps(tmp_path: Path) -> None:
     site = load_site(wide_site(tmp_path))
     naive = wide_frame(periods=8).assign(Time=pd.date_range("2024-06-03", periods=8, freq="15min"))

@@ -46,6 +46,7 @@ class Source:
     empty_lines: list[int] = field(default_factory=list)  # physical line numbers
     truncated: bool = False  # the last line has no newline and fewer fields than the header
     data: Path | None = None  # the bytes that are read: the snapshot (None: `path` itself)
+    newline: str = "\n"  # "\r": an old Mac export, lines ended by CR alone
     raw_header: list[str] = field(default_factory=list)  # names as written (repeats kept)
 
     @property
@@ -194,6 +195,9 @@ def inspect(
     digest, head, tail, empty = _scan(read)
     if not head.strip():
         raise TrendFileError(path, None, "file is empty (expected a header line and data rows)")
+    newline = "\r" if b"\r" in head and b"\n" not in head else "\n"
+    if newline == "\r":  # CR alone ends each line: its last line and empty lines by CR
+        tail, empty = _last_line(read, b"\r"), _empty_cr_lines(read)
     text = _decode_head(path, _head_line(read, head, path))
     delim = delimiter or sniff_delimiter(text)
     raw = _raw_header(text, delim)
@@ -201,7 +205,22 @@ def inspect(
     truncated = (
         bool(tail) and not tail.endswith((b"\n", b"\r")) and _fields(tail, delim) < len(header)
     )
-    return Source(path, digest, mtime, "csv", delim, header, empty, truncated, data, raw)
+    return Source(path, digest, mtime, "csv", delim, header, empty, truncated, data, newline, raw)
+
+
+def _empty_cr_lines(path: Path) -> list[int]:
+    """Physical numbers of the empty lines of a CR-only file: a CR right after a CR ends an
+    empty line (line 1, the header, is never one, as in the LF case)."""
+    empty, crs, prev_cr = [], 0, False
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(BLOCK), b""):
+            for m in re.finditer(b"\r", block):
+                p = m.start()
+                if crs and (block[p - 1] == 13 if p else prev_cr):
+                    empty.append(crs + 1)
+                crs += 1
+            prev_cr = block.endswith(b"\r")
+    return empty
 
 
 def _head_line(read: Path, head: bytes, path: Path) -> bytes:
@@ -261,10 +280,10 @@ def _empty_lines(window: bytes, fresh_from: int, newlines_before: int) -> list[i
     return out
 
 
-def _last_line(path: Path) -> bytes:
+def _last_line(path: Path, newline: bytes = b"\n") -> bytes:
     with path.open("rb") as f:
         f.seek(max(0, path.stat().st_size - HEAD_BYTES))
-        return f.read().rsplit(b"\n", 1)[-1]
+        return f.read().rsplit(newline, 1)[-1]
 
 
 def _decode_head(path: Path, head: bytes) -> str:

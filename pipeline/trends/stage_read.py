@@ -88,8 +88,9 @@ def _reader(src: Source) -> str:
     if src.kind == "parquet":
         return f"read_parquet({path})"
     cols = ", ".join(f"'c{i}': 'VARCHAR'" for i in range(len(src.header)))
+    newline = ", new_line = '\\r'" if src.newline == "\r" else ""
     return (
-        f"read_csv({path}, header = false, skip = 1, delim = {sql_str(src.delimiter)}, "
+        f"read_csv({path}, header = false, skip = 1, delim = {sql_str(src.delimiter)}{newline}, "
         "quote = '\"', escape = '\"', null_padding = true, auto_detect = false, "
         f"columns = {{{cols}}})"
     )
@@ -142,8 +143,29 @@ def _time_sql(src: Source, site: SiteConfig, guessed: str | None) -> tuple[str, 
     return raw, "null as typed_ts", naive, utc
 
 
+# DuckDB's CSV reader holds every column of a chunk (2,048 rows) per thread: a very wide
+# export needs about this much working memory per column (3,000 columns: 750 MiB)
+BYTES_PER_COLUMN = 256 << 10
+_UNITS = {"B": 1, "KiB": 1 << 10, "MiB": 1 << 20, "GiB": 1 << 30, "TiB": 1 << 40}
+
+
+def _ensure_memory_for(con: Any, columns: int) -> None:
+    """Raise (never lower) DuckDB's memory limit for a file this wide."""
+    need = columns * BYTES_PER_COLUMN
+    text = str(con.execute("select current_setting('memory_limit')").fetchone()[0])
+    number, _, unit = text.partition(" ")
+    try:
+        have = float(number) * _UNITS.get(unit, 1)
+    except ValueError:
+        return
+    if need > have:
+        con.execute(f"set memory_limit = '{need >> 20}MB'")
+
+
 def create_rec(con: Any, src: Source, site: SiteConfig, cells: list[Cell]) -> None:
     t = site.trends
+    if src.kind == "csv":
+        _ensure_memory_for(con, len(src.header))
     if t.shape == "wide":
         # the mapped point columns are present (cells_of); named twice, one is ambiguous
         _require_columns(src, site, [t.time_column, *(c.point for c in cells)], "time")
