@@ -20,6 +20,8 @@ KINDS: dict[str | tuple[str, str], str] = {
     "json": "file",
     "save": "dir",
     "report": "dir",
+    "truth": "file",
+    "cache": "dir",
     ("ingest", "out"): "file",
     ("site", "out"): "dir",
 }
