@@ -132,3 +132,113 @@ def test_the_comfort_limit_is_the_larger_of_baseline_and_site(baseline, site_lim
         update={"control": site.control.model_copy(update={"max_violation_ch_per_day": site_limit})}
     )
     assert comfort_limit({"baseline_violation_ch_per_day": baseline}, site) == limit
+
+
+def test_every_figure_is_rounded_to_what_it_means() -> None:
+    """The report's figures, exactly as shown: kWh and cost to 0.01, kW to 0.001, hours to
+    0.1, violation per day to 0.0001 (a changed rounding is a changed report)."""
+    r = site_report(trace())
+    assert r["electric_kwh"] == round(ELECTRIC_KWH, 2) == 5.9
+    assert r["fan_energy_kwh"] == round(FAN_KWH, 2) == 1.56
+    assert r["coil_heating_kwh"] == 4.0 and r["coil_cooling_kwh"] == 9.0
+    assert r["coil_energy_kwh"] == 13.0
+    assert r["co2_kg"] == round(ELECTRIC_KWH * 0.4, 2) == 2.36
+    assert r["energy_cost"] == round(ENERGY_COST, 2)
+    assert r["demand_cost"] == round(DEMAND_COST, 2) == 18.75
+    assert r["cost"] == round(ENERGY_COST + DEMAND_COST, 2)
+    assert r["peak_electric_kw"] == 1.25 and r["peak_coil_load_kw"] == 3.0
+    assert r["comfort_violation_ch_per_day"] == 0.6875 and r["discomfort_kh"] == 1.375
+    assert r["comfort_violation_occupied_ch_per_day"] == 0.5
+    assert r["max_violation_c"] == 1.5 and r["fan_hours"] == 15.0
+    assert r["within_bounds_pct"] == round(100 * 187 / 192, 2) == 97.4
+    assert r["within_bounds_occupied_pct"] == round(100 * 92 / 96, 2) == 95.83
+    assert r["mean_zone_temp_c"] == round((187 * 22 + 4 * 25 + 19.5) / 192, 2) == 22.05
+    assert r["mean_outdoor_temp_c"] == 30.0
+
+
+def test_large_figures_show_the_unit_conversions() -> None:
+    """A 100 kW coil for 2 days and a fan at 1.5 x design: per-mille errors in a kWh or kW
+    conversion show at these magnitudes."""
+    df = trace()
+    df["coil_load_w"] = np.where(np.arange(len(df)) < 96, 100_000.0, -50_000.0)
+    df["supply_airflow_m3s"] = 0.42  # 1.5 x the design airflow: 250 * 3.375 W
+    df["zone_temp_c"] = 22.3456
+    r = site_report(df)
+    assert r["coil_heating_kwh"] == 2400.0 and r["coil_cooling_kwh"] == 1200.0
+    assert r["fan_energy_kwh"] == round(250 * 1.5**3 * 48 / 1000, 2) == 40.5
+    assert r["electric_kwh"] == round(2400 / 3 + 1200 / 3 + 40.5, 2) == 1240.5
+    assert r["peak_coil_load_kw"] == 100.0
+    assert r["peak_electric_kw"] == round((100_000 / 3 + 250 * 1.5**3) / 1000, 3) == 34.177
+    assert r["mean_zone_temp_c"] == 22.35
+    assert r["days"] == 2.0 and site_report(df.iloc[:184])["days"] == 1.92
+
+
+def test_an_unoccupied_span_is_all_within_bounds_while_occupied() -> None:
+    df = trace()
+    df["occupied"] = False
+    assert site_report(df)["within_bounds_occupied_pct"] == 100.0
+    assert site_report(df)["comfort_violation_occupied_ch_per_day"] == 0.0
+
+
+def test_an_occupied_column_of_0_and_1_counts_as_flags() -> None:
+    df = trace()
+    df["occupied"] = df["occupied"].astype(int)
+    assert site_report(df)["comfort_violation_occupied_ch_per_day"] == 0.5
+
+
+def test_months_and_days_come_in_date_order_with_the_sites_plant_and_tariff() -> None:
+    """Whatever the row order of the blocks, months and days are listed by date; and each
+    month and day is counted with the plant and tariff given, not the defaults."""
+    from pipeline.hvac.energy import Plant
+    from pipeline.site.config import TariffSettings
+
+    df = trace()
+    later = df.copy()
+    later["local_time"] = [t + dt.timedelta(days=31) for t in df["local_time"]]
+    both = pd.concat([later, df], ignore_index=True)  # August first
+    plant = Plant(cop_heating=2.0, cop_cooling=4.0)
+    tariff = TariffSettings(
+        energy_price_per_kwh=1.0, peak_price_per_kwh=1.0, demand_charge_per_kw=0.0
+    )
+    r = site_report(both, plant, tariff)
+    assert [m["month"] for m in r["months"]] == ["2025-07", "2025-08"]
+    per_month = HEAT_KWH / 2 + COOL_KWH / 4 + FAN_KWH
+    assert [m["electric_kwh"] for m in r["months"]] == [round(per_month, 2)] * 2
+    assert [m["cost"] for m in r["months"]] == [round(per_month, 2)] * 2
+    assert r["electric_kwh"] == round(2 * per_month, 2)
+    assert r["cost"] == round(2 * per_month, 2)  # the span's cost with the tariff given too
+    days = daily_report(both, plant, tariff)
+    assert [d["date"] for d in days] == ["2025-07-14", "2025-07-15", "2025-08-14", "2025-08-15"]
+    assert days[0]["electric_kwh"] == round(
+        HEAT_KWH / 2 + COOL_KWH / 4 + 20 * 250 * STEP_H / 1000, 2
+    )
+    assert days[0]["cost"] == days[0]["electric_kwh"]
+
+
+def test_awkward_numbers_round_to_their_stated_digits() -> None:
+    """Figures with more digits than are shown, so each rounding is seen: violation per day to
+    4 digits, K*h and degC to 3, kWh to 2, kW to 3, hours to 1."""
+    df = trace()
+    df.loc[40:43, "zone_temp_c"] = 24.123456  # 0.123456 K over, 4 steps
+    df.loc[100, "zone_temp_c"] = 19.87654  # 1.12346 K under, 1 step
+    df["coil_load_w"] = 0.0
+    df.loc[0:6, "coil_load_w"] = 2345.678  # 7 steps
+    df.loc[50:54, "coil_load_w"] = -3456.789  # 5 steps
+    df["supply_airflow_m3s"] = 0.0
+    df.loc[50:110, "supply_airflow_m3s"] = 0.28  # 61 steps: 15.25 h
+    df["outdoor_temp_c"] = 30.12345
+    r = site_report(df)
+    tdis = (4 * 0.123456 + 1.12346) * STEP_H
+    assert r["discomfort_kh"] == round(tdis, 3)
+    assert r["comfort_violation_ch_per_day"] == round(tdis / 2, 4)
+    assert r["comfort_violation_occupied_ch_per_day"] == round(4 * 0.123456 * STEP_H / 2, 4)
+    assert r["max_violation_c"] == round(1.12346, 3)
+    heat, cool = 2345.678 * 7 * STEP_H / 1000, 3456.789 * 5 * STEP_H / 1000
+    assert r["coil_heating_kwh"] == round(heat, 2) and r["coil_cooling_kwh"] == round(cool, 2)
+    assert r["coil_energy_kwh"] == round(heat + cool, 2)
+    assert r["peak_coil_load_kw"] == round(3.456789, 3)
+    assert r["fan_hours"] == round(15.25, 1)
+    peak_kw = (3456.789 / 3 + 250) / 1000
+    assert r["demand_cost"] == round(peak_kw * 15.0, 2)
+    assert r["mean_outdoor_temp_c"] == 30.12
+    assert r["cost"] == round(r["energy_cost"] + peak_kw * 15.0, 2)

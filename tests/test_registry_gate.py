@@ -267,3 +267,28 @@ def test_several_failed_gates_are_all_named_in_order() -> None:
         "consistency: MAE 0.310 > 0.0 degC | closed_loop: electric saving against G36 with its "
         "economizer -10.0% < 5.0% | bundle: did not run"
     )
+
+
+def test_the_gates_words_and_numbers_are_exact() -> None:
+    """What the tags, the summary and `registry promote` show, to the character."""
+    both = GateResult("closed_loop", False, ["a", "b"])
+    d = decide([consistency_gate(REPORT, 0.5), both, bundle_gate(True, 2e-7, True)])
+    assert d.production is False and d.failed == ["closed_loop"]
+    assert d.summary == "closed_loop: a; b"
+    tags = as_tags([both], d)
+    assert tags["gate.closed_loop.why"] == "a; b"
+    ok = decide(gates(0.5))
+    assert ok.production is True and ok.failed == [] and ok.summary == "every gate passed"
+    assert bundle_gate(True, 2e-7, True).numbers == {"onnx_max_abs_diff": 2e-7}
+    assert closed_loop_gate({}, 0.1, 0.05).why == [
+        "no finite agent_violation_ch_per_day in the evaluation",
+        "no finite saving_fraction in the evaluation",
+    ]
+    passing = results_from_tags({"gate.bundle": "pass"})
+    assert passing == [GateResult("bundle", True, [])]
+    assert GateResult("bundle", True, [], {"x": 1.0}).to_dict() == {
+        "name": "bundle",
+        "passed": True,
+        "why": [],
+        "numbers": {"x": 1.0},
+    }

@@ -89,7 +89,7 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from pipeline.cli import UsageError
     from pipeline.virtual_site.engine import EnergyPlusError
-    from pipeline.virtual_site.report import format_report
+    from pipeline.virtual_site.report_view import format_report
     from pipeline.virtual_site.simulate import simulate_site
     from pipeline.virtual_site.weather import resolve
 

@@ -93,7 +93,7 @@ def fleet_spec(site_file: Path, name: str) -> Any:
 def _simulation_metadata(
     result: Any, config: VirtualSiteConfig, landing: Path, regime_change: dt.date | None
 ) -> dict[str, Any]:
-    from pipeline.virtual_site.report import report_markdown, zone_temperature_png
+    from pipeline.virtual_site.report_view import report_markdown, zone_temperature_png
 
     rep = result.report
     plot = plots.markdown_image(

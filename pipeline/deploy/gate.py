@@ -103,7 +103,7 @@ def as_tags(results: list[GateResult], decision: Decision) -> dict[str, str]:
 
 def results_from_tags(tags: dict[str, str]) -> list[GateResult]:
     return [
-        GateResult(g, tags[f"gate.{g}"] == "pass", [tags.get(f"gate.{g}.why", "")])
+        GateResult(g, tags[f"gate.{g}"] == "pass", [w] if (w := tags.get(f"gate.{g}.why")) else [])
         for g in GATES
         if f"gate.{g}" in tags
     ]
