@@ -242,3 +242,49 @@ def test_awkward_numbers_round_to_their_stated_digits() -> None:
     assert r["demand_cost"] == round(peak_kw * 15.0, 2)
     assert r["mean_outdoor_temp_c"] == 30.12
     assert r["cost"] == round(r["energy_cost"] + peak_kw * 15.0, 2)
+
+
+def test_term_scales_are_the_mean_absolute_weighted_terms() -> None:
+    from pipeline.control.reward import TERMS, RewardTerms, term_scales
+
+    a = np.array([-1.0, 3.0, np.nan])  # a gap (NaN) is left out of the mean
+    terms = RewardTerms(**{t: a * (k + 1) for k, t in enumerate(TERMS)})
+    assert term_scales(terms) == {t: 2.0 * (k + 1) for k, t in enumerate(TERMS)}
+
+
+@pytest.mark.parametrize(
+    ("local", "peak"),
+    [
+        ("2025-07-14 12:00", True),  # the window's first step (start <= hour)
+        ("2025-07-14 11:45", False),
+        ("2025-07-14 12:15", True),  # hour = 12.25, not 11.75
+        ("2025-07-14 17:45", True),
+        ("2025-07-14 18:00", False),  # the end is not in the window (hour < end)
+        ("2025-07-18 13:00", True),  # Friday
+        ("2025-07-19 13:00", False),  # Saturday: weekdays only
+        ("2025-07-20 13:00", False),  # Sunday
+        ("2025-10-14 13:00", False),  # October: not a peak month
+    ],
+)
+def test_the_peak_window_by_hour_weekday_and_month(local: str, peak: bool) -> None:
+    from pipeline.hvac.energy import price_per_kwh
+    from pipeline.site.config import TariffSettings
+
+    t = pd.Timestamp(local, tz="America/New_York").to_pydatetime()
+    price = price_per_kwh([t], TariffSettings())[0]
+    assert price == (0.20 if peak else 0.12)
+    every_day = TariffSettings(peak_weekdays_only=False)
+    weekend = t.weekday() >= 5 and t.month == 7
+    assert price_per_kwh([t], every_day)[0] == (0.20 if peak or weekend else 0.12)
+
+
+def test_a_peak_window_on_a_quarter_hour_uses_the_minutes() -> None:
+    from pipeline.hvac.energy import price_per_kwh
+    from pipeline.site.config import TariffSettings
+
+    tariff = TariffSettings(peak_start_hour=12.25)
+    at = [
+        pd.Timestamp(f"2025-07-14 {hm}", tz="America/New_York").to_pydatetime()
+        for hm in ("12:00", "12:15")
+    ]
+    assert price_per_kwh(at, tariff).tolist() == [0.12, 0.20]
