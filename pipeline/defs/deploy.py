@@ -135,8 +135,8 @@ def _register(
     partitions_def=SITES,
     kinds={"onnx", "mlflow"},
     description="The controller bundle a site controller runs without the training stack "
-    "(ONNX policy + shield + model card + checksums) at state/deploy/<site>/current/, registered "
-    "as <site>-controller: `candidate` always, `production` only when every gate passed.",
+    "(ONNX policy + shield + model card + checksums) at `state/deploy/SITE/current/`, registered "
+    "as `SITE-controller`: `candidate` always, `production` only when every gate passed.",
 )
 def deployable_controller(
     context: dg.AssetExecutionContext,

@@ -281,8 +281,9 @@ def weekly_due(sites: dict[str, str], now_utc: dt.datetime) -> dict[str, str]:
     cron_schedule="0 * * * *",  # hourly in UTC; each site is due at its own Monday 03:00
     execution_timezone="UTC",
     default_status=dg.DefaultScheduleStatus.RUNNING,
-    description="Retrain every site weekly, Monday 03:00 in the site's own time zone, whatever "
-    "the residuals say.",
+    description="Monday 03:00 in each site's time zone (checked hourly): retrain every site "
+    "weekly, whatever the residuals say. The cron is hourly in UTC because sites differ in time "
+    "zone; each hour's tick starts only the sites at their own Monday 03:00.",
 )
 def weekly_retrain(context: dg.ScheduleEvaluationContext) -> Any:
     resource = SiteResource()

@@ -151,7 +151,7 @@ class ModelTrainingConfig(dg.Config):
     op_tags=HEAVY_OP,
     kinds={"pytorch", "mlflow"},
     description="A PI-ModNN (or an ablation variant) trained on the regime's training span with "
-    "early stopping on its validation span; logged to MLflow and registered as <site>-pimodnn.",
+    "early stopping on its validation span; logged to MLflow and registered as `SITE-pimodnn`.",
 )
 def pimodnn_model(
     context: dg.AssetExecutionContext,

@@ -29,7 +29,10 @@ def register_sites(instance: dg.DagsterInstance, names: list[str]) -> list[str]:
     return new
 
 
-@dg.sensor(minimum_interval_seconds=60, default_status=dg.DefaultSensorStatus.RUNNING)
+# Off by default: opening the UI must not change the instance. On, it makes every file in
+# sites/ a partition at start-up (a demo state then shows sites it never ran as "missing").
+# The commands register the site they run; turn the sensor on to follow a folder of sites.
+@dg.sensor(minimum_interval_seconds=60, default_status=dg.DefaultSensorStatus.STOPPED)
 def site_files_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
     """Keep the partition set equal to the site files: new files become partitions. A site
     whose file went away keeps its partition (and its history); the tick says so."""

@@ -1,5 +1,6 @@
 """The SQL models of dbt_like_sql/ as Dagster assets: lineage from `{{ ref() }}`,
-code_version from the SQL text, the SQL itself as the description."""
+code_version from the SQL text, the SQL itself in the definition's metadata (a code block in
+a description reads as raw "```sql" in the catalog)."""
 
 import dagster as dg
 
@@ -14,7 +15,9 @@ def _sql_asset(model: sqlmodels.SqlModel) -> dg.AssetsDefinition:
         group_name="ingest",
         deps=[dg.AssetKey(r) for r in model.refs],
         code_version=model.code_version,
-        description=f"SQL model `{model.path.name}` (DuckDB):\n\n```sql\n{model.sql.strip()}\n```",
+        description=f"SQL model `{model.path.name}`, run in the site's DuckDB warehouse "
+        f"(dbt_like_sql/; its SQL is in this asset's metadata).",
+        metadata={"sql": dg.MetadataValue.md(f"```sql\n{model.sql.strip()}\n```")},
         kinds={"duckdb", "sql"},
         partitions_def=SITES,
         pool="warehouse",
