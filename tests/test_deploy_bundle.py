@@ -28,6 +28,9 @@ from pipeline.hvac.policy_controller import setpoints
 from pipeline.site.units import to_si
 from tests.control_fixtures import zone
 
+# `make mutation` runs these once per mutant of the shield: a smaller draw there (each drawn
+# case still checks every bound), the full one in `make test`
+EXAMPLES = (25, 25) if "MUTANT_UNDER_TEST" in os.environ else (150, 200)
 NOW = dt.datetime(2025, 7, 15, 16, 0, tzinfo=dt.UTC)  # 12:00 in New York: occupied
 GOOD = {
     "zone_temp": 74.0,
@@ -128,7 +131,9 @@ observations = st.dictionaries(
 
 
 @settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=EXAMPLES[0],
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(observations, st.booleans())
 def test_any_observation_gives_bounded_actions_and_names_the_path(
@@ -154,7 +159,9 @@ clock = st.datetimes(min_value=dt.datetime(2025, 1, 1), max_value=dt.datetime(20
 
 
 @settings(
-    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=EXAMPLES[1],
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(observations, st.booleans(), clock)
 def test_the_clip_holds_day_and_night_and_nothing_is_an_internal_error(
@@ -294,3 +301,25 @@ def test_cli_act_prints_the_decision(bundle_dir: Path, capsys) -> None:
         ["act", "--bundle", str(bundle_dir), "--obs", json.dumps(GOOD), "--now", NOW.isoformat()]
     )
     assert rc == 0 and json.loads(capsys.readouterr().out)["decided_by"] == "policy"
+
+
+def test_an_internal_error_gives_the_safe_action_and_says_so(bundle_dir: Path, monkeypatch) -> None:
+    """The catch-all (no valid input reaches it, see above): the least occupied airflow, the
+    minimum outdoor air within it, supply at the occupied low bound inside the supply range."""
+    controller = load_controller(bundle_dir)
+
+    def broken(*a, **k):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(controller, "_read", broken)
+    out = controller.act(GOOD, now=NOW)
+    lim, c = controller.limits, controller.comfort
+    assert out["decided_by"] == "fallback" and out["clipped"] is True
+    assert out["reasons"] == ["internal error: RuntimeError: boom"]
+    assert out["supply_airflow_m3s"] == lim.supply_airflow_min_occupied_m3s
+    assert out["outdoor_airflow_m3s"] == min(
+        lim.min_outdoor_airflow_m3s, lim.supply_airflow_min_occupied_m3s
+    )
+    assert out["supply_temp_c"] == min(
+        max(c.occupied_low_c, lim.supply_temp_min_c), lim.supply_temp_max_c
+    )

@@ -288,3 +288,17 @@ def test_a_peak_window_on_a_quarter_hour_uses_the_minutes() -> None:
         for hm in ("12:00", "12:15")
     ]
     assert price_per_kwh(at, tariff).tolist() == [0.12, 0.20]
+
+
+def test_the_air_side_of_one_action() -> None:
+    """Mixed air, coil load and zone load of one AHU action, from their definitions."""
+    from pipeline.constants import RHO_CP
+    from pipeline.hvac.ahu import AhuAction, air_side
+
+    state = air_side(AhuAction(0.2, 0.05, 14.0), zone_temp_c=24.0, outdoor_temp_c=32.0)
+    mix = 0.25 * 32.0 + 0.75 * 24.0  # 26 degC: a quarter outdoor air
+    assert state.mixed_temp_c == pytest.approx(mix)
+    assert state.coil_load_w == pytest.approx(RHO_CP * 0.2 * (14.0 - mix))
+    assert state.zone_load_w == pytest.approx(RHO_CP * 0.2 * (14.0 - 24.0))
+    off = air_side(AhuAction(0.0, 0.0, 14.0), zone_temp_c=24.0, outdoor_temp_c=32.0)
+    assert off.coil_load_w == 0.0 and off.zone_load_w == 0.0 and off.mixed_temp_c == 24.0
