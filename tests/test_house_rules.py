@@ -54,11 +54,12 @@ def imports_of(path: Path, root: Path) -> set[str]:
     return found
 
 
-def _hits(imported: set[str], banned: tuple[str, ...]) -> list[str]:
+def _hits(imported: set[str], banned: tuple[str, ...], allowed: tuple[str, ...] = ()) -> list[str]:
     def hit(m: str, b: str) -> bool:
         return m == b or m.startswith(b + ".") or (b == "dagster" and m.startswith("dagster_"))
 
-    return sorted({m for m in imported for b in banned if hit(m, b)})
+    ok = {m for m in imported for a in allowed if hit(m, a)}
+    return sorted({m for m in imported for b in banned if hit(m, b)} - ok)
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,7 @@ class Rule:
     where: tuple[str, ...]
     banned: tuple[str, ...]
     except_modules: tuple[str, ...] = ()
+    allowed: tuple[str, ...] = ()  # named modules inside `banned` that may be imported
 
     def applies(self, mod: str) -> bool:
         if mod in self.except_modules:
@@ -89,7 +91,8 @@ RULES = [
         ("torch", "mlflow", "pipeline.virtual_site", "stable_baselines3", "gymnasium", "ctypes"),
     ),
     Rule(
-        "site/ is a leaf: it imports nothing of ours but constants",
+        "site/ is a leaf: it imports nothing of ours but constants and modnn/config (the schema "
+        "of [model.fit], checked when the site file is read)",
         ("site",),
         tuple(
             f"pipeline.{p}"
@@ -110,11 +113,18 @@ RULES = [
                 "paths",
             )
         ),
+        allowed=("pipeline.modnn.config",),
     ),
     Rule(
         "import direction site <- trends <- modnn <- consistency <- study",
         ("trends",),
         ("pipeline.modnn", "pipeline.consistency", "pipeline.study"),
+    ),
+    Rule(
+        "modnn/config is a leaf too (site/ reads it): constants alone",
+        ("modnn.config",),
+        ("pipeline",),
+        allowed=("pipeline.constants",),
     ),
     Rule(
         "modnn/ does not import the metrics or the study",
@@ -137,7 +147,8 @@ def violations(rule: Rule, root: Path = PACKAGE) -> list[str]:
     for path in sorted(root.rglob("*.py")):
         mod = module_name(path, root)
         if rule.applies(mod):
-            out += [f"{mod} imports {m}" for m in _hits(imports_of(path, root), rule.banned)]
+            hits = _hits(imports_of(path, root), rule.banned, rule.allowed)
+            out += [f"{mod} imports {m}" for m in hits]
     return out
 
 

@@ -41,7 +41,7 @@ CASES = [
     ("comfort.occupied_low_c", float("nan"), "comfort.occupied_low_c"),
     ("model.fit.lr", -0.01, "model.fit: lr must be in [0.0, 10.0], got -0.01"),
     ("model.fit.lr", float("nan"), "model.fit: lr must be a finite number, got nan"),
-    ("model.fit.fe_hidden", 10**8, "model.fit: fe_hidden must be in [1, 4096], got 100000000"),
+    ("model.fit.fe_hidden", 10**8, "model.fit: fe_hidden must be in [0, 4096], got 100000000"),
     ("model.fit.batch_size", -1, "model.fit: batch_size must be in [1, 1048576], got -1"),
     ("actuators.supply_temp_min_c", 40.0, "supply_temp_min_c must be below supply_temp_max_c"),
     ("trends.max_file_mb", 0, "trends.max_file_mb"),

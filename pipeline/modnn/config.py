@@ -42,9 +42,9 @@ CONSTRAINED_VARIANTS: tuple[str, ...] = tuple(
 # The stated range of every numeric setting: a site file's [model.fit] or a flag outside it
 # is one line, not a traceback or a fit that learns nothing at exit 0.
 BOUNDS: dict[str, tuple[float, float]] = {
-    "fa_hidden": (1, 4096),
-    "fb_hidden": (1, 4096),
-    "fe_hidden": (1, 4096),
+    "fa_hidden": (0, 4096),  # 0: a linear module (a non-negative gain)
+    "fb_hidden": (0, 4096),
+    "fe_hidden": (0, 4096),
     "lstm_hidden": (1, 4096),
     "fb_slope_max": (0.5, 1000.0),
     "encoder_len": (1, 96 * 60),
