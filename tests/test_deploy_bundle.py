@@ -323,3 +323,55 @@ def test_an_internal_error_gives_the_safe_action_and_says_so(bundle_dir: Path, m
     assert out["supply_temp_c"] == min(
         max(c.occupied_low_c, lim.supply_temp_min_c), lim.supply_temp_max_c
     )
+
+
+class _Session:
+    """A stand-in ONNX session returning a fixed output (the real one is tested above)."""
+
+    def __init__(self, out=None, error: Exception | None = None) -> None:
+        self.out, self.error = out, error
+
+    def run(self, *a, **k):
+        if self.error is not None:
+            raise self.error
+        return [np.asarray(self.out, dtype=np.float32)]
+
+
+@pytest.mark.parametrize(
+    ("session", "reason"),
+    [
+        (
+            _Session(error=RuntimeError("onnx session died")),
+            "policy: RuntimeError: onnx session died",
+        ),
+        (_Session(error=RuntimeError()), "policy: RuntimeError: "),
+        (
+            _Session([[0.1, 0.2]]),
+            "policy: unusable output [0.10000000149011612, 0.20000000298023224]",
+        ),
+        (_Session([[np.nan, 0.0, 0.0]]), "policy: unusable output [nan, 0.0, 0.0]"),
+    ],
+)
+def test_a_policy_that_fails_or_gives_nonsense_falls_back_with_its_reason(
+    bundle_dir: Path, session, reason: str
+) -> None:
+    controller = load_controller(bundle_dir)
+    controller.session = session
+    out = controller.act(GOOD, now=NOW)
+    assert out["decided_by"] == "fallback" and out["reasons"] == [reason]
+
+
+def test_a_policy_output_beyond_its_range_is_clipped_to_it(bundle_dir: Path) -> None:
+    """[-1, 1] is the action space: an output of (3, -3, 0.5) acts as (1, -1, 0.5)."""
+    controller = load_controller(bundle_dir)
+    controller.session = _Session([[3.0, -3.0, 0.5]])
+    out = controller.act(GOOD, now=NOW)
+    site = _site_obs(controller, GOOD, NOW)
+    hour = local_hour(site.local_time)
+    want = setpoints(np.array([1.0, -1.0, 0.5]), hour, controller.comfort, controller.limits,
+                     site.zone_temp_c, site.outdoor_temp_c)  # fmt: skip
+    assert out["decided_by"] == "policy"
+    assert _decision(out) == pytest.approx(
+        (want.supply_airflow_m3s, want.outdoor_airflow_m3s, want.supply_temp_c), abs=1e-9
+    )
+    assert controller.prev.tolist() == [1.0, -1.0, 0.5]

@@ -302,3 +302,19 @@ def test_the_air_side_of_one_action() -> None:
     assert state.zone_load_w == pytest.approx(RHO_CP * 0.2 * (14.0 - 24.0))
     off = air_side(AhuAction(0.0, 0.0, 14.0), zone_temp_c=24.0, outdoor_temp_c=32.0)
     assert off.coil_load_w == 0.0 and off.zone_load_w == 0.0 and off.mixed_temp_c == 24.0
+
+
+def test_clip_action_holds_the_bounds_and_the_minimum_outdoor_air_only_when_asked() -> None:
+    from pipeline.hvac.ahu import AhuAction, clip_action
+    from pipeline.site.config import Actuators
+
+    lim = Actuators()
+    wild = AhuAction(5.0, 0.0, 50.0)
+    occupied = clip_action(wild, lim, occupied=True)
+    assert occupied == AhuAction(lim.supply_airflow_max_m3s, 0.0, lim.supply_temp_max_c)
+    with_oa = clip_action(wild, lim, occupied=True, min_outdoor_air=True)
+    assert with_oa.outdoor_airflow_m3s == lim.min_outdoor_airflow_m3s
+    night = clip_action(AhuAction(0.0, 0.0, 0.0), lim, occupied=False, min_outdoor_air=True)
+    assert night == AhuAction(0.0, 0.0, lim.supply_temp_min_c)  # no minimum at night
+    day = clip_action(AhuAction(0.0, 0.0, 0.0), lim, occupied=True)
+    assert day.supply_airflow_m3s == lim.supply_airflow_min_occupied_m3s
