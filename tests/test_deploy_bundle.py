@@ -326,12 +326,14 @@ def test_an_internal_error_gives_the_safe_action_and_says_so(bundle_dir: Path, m
 
 
 class _Session:
-    """A stand-in ONNX session returning a fixed output (the real one is tested above)."""
+    """A stand-in ONNX session returning a fixed output (the real one is tested above); it
+    keeps the observation vectors it was given."""
 
     def __init__(self, out=None, error: Exception | None = None) -> None:
-        self.out, self.error = out, error
+        self.out, self.error, self.seen = out, error, []
 
-    def run(self, *a, **k):
+    def run(self, _names, feeds):
+        self.seen.append(np.asarray(next(iter(feeds.values()))).reshape(-1))
         if self.error is not None:
             raise self.error
         return [np.asarray(self.out, dtype=np.float32)]
@@ -375,3 +377,63 @@ def test_a_policy_output_beyond_its_range_is_clipped_to_it(bundle_dir: Path) -> 
         (want.supply_airflow_m3s, want.outdoor_airflow_m3s, want.supply_temp_c), abs=1e-9
     )
     assert controller.prev.tolist() == [1.0, -1.0, 0.5]
+
+
+@pytest.mark.parametrize(
+    ("stamp", "decided", "reason"),
+    [
+        ("2025-07-15T11:45:00", "policy", None),  # exactly one step old: still fresh
+        ("2025-07-15T11:44:00", "fallback", "timestamp: stale (16 min old"),
+        ("2025-07-15T12:01:00", "policy", None),  # a minute ahead: clocks drift that much
+        ("2025-07-15T12:01:30", "fallback", "timestamp: 2 min in the future"),
+        ("2025-07-15T15:55:00+00:00", "policy", None),  # an offset is kept: 11:55 in New York
+        ("2025-07-15T15:55:00", "fallback", "timestamp: 235 min in the future"),  # naive: local
+    ],
+)
+def test_the_timestamp_rule_at_its_edges(bundle_dir: Path, stamp, decided, reason) -> None:
+    controller = load_controller(bundle_dir)
+    out = controller.act(GOOD | {"timestamp": stamp}, now=NOW)
+    assert out["decided_by"] == decided, out["reasons"]
+    assert (out["reasons"] == []) if reason is None else out["reasons"][0].startswith(reason)
+
+
+def test_plausible_ranges_include_their_ends(bundle_dir: Path) -> None:
+    controller = load_controller(bundle_dir)  # zone_temp 0..50 degC = 32..122 degF
+    for zone_f in (32.0, 122.0):
+        assert controller.act(GOOD | {"zone_temp": zone_f}, now=NOW)["decided_by"] == "policy"
+    assert controller.act(GOOD | {"zone_temp": 122.1}, now=NOW)["decided_by"] == "fallback"
+
+
+def test_a_failed_input_uses_its_last_good_value_else_a_safe_one(bundle_dir: Path) -> None:
+    """The fallback acts on a failed input's last good value, or (none yet) the middle of the
+    occupied band, no sun and nobody in: what a Guideline36Baseline fed the same gets."""
+    controller = load_controller(bundle_dir)
+    g36 = Guideline36Baseline(
+        BaselineSettings(comfort=controller.comfort, limits=controller.limits)
+    )
+    c = controller.comfort
+    mid = (c.occupied_low_c + c.occupied_high_c) / 2
+    first = controller.act({"timestamp": "2025-07-15T11:55:00"}, now=NOW)
+    assert first["decided_by"] == "fallback" and len(first["reasons"]) == 4
+    local = NOW.astimezone(controller.tz).replace(hour=11, minute=55)
+    fb = g36.act(SiteObservation(local, mid, mid, 0.0, 0))
+    site = SiteObservation(local, mid, mid, 0.0, 0)
+    want = _clipped(
+        (fb.supply_airflow_m3s, fb.outdoor_airflow_m3s, fb.supply_temp_c), controller, site
+    )
+    assert _decision(first) == pytest.approx(want, abs=1e-6)
+    controller.act(GOOD, now=NOW)  # every input good: they become the last good values
+    later = controller.act(GOOD | {"zone_temp": "n/a"}, now=NOW)
+    assert later["decided_by"] == "fallback"
+    assert controller.last_good["zone_temp"] == pytest.approx((74.0 - 32) * 5 / 9)
+
+
+def test_a_list_is_not_an_observation_and_negative_sun_is_none(bundle_dir: Path) -> None:
+    controller = load_controller(bundle_dir)
+    out = controller.act([1, 2, 3], now=NOW)
+    assert out["reasons"][0] == "observation: expected a mapping of roles, got list"
+    session = _Session([[0.0, 0.0, 0.0]])
+    controller.session = session
+    assert controller.act(GOOD | {"solar": -3.0}, now=NOW)["decided_by"] == "policy"
+    solar = agent_io.OBS_NAMES.index("solar")
+    assert session.seen[-1][solar] == 0.0  # clamped at 0 W/m2 before the policy sees it
