@@ -198,7 +198,7 @@ OBS = st.fixed_dictionaries(
 
 
 @settings(
-    max_examples=1000,
+    max_examples=50 if "MUTANT_UNDER_TEST" in os.environ else 1000,  # make mutation: per mutant
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
