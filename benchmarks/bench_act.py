@@ -9,7 +9,6 @@ briefly trained agent on the tests' synthetic zone is made in a temporary folder
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import sys
 import tempfile
@@ -23,15 +22,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline import paths  # noqa: E402
 from pipeline.deploy.runtime import load_controller  # noqa: E402
+from tests.observations import GOOD_OBS, OBS_NOW  # noqa: E402
 
-NOW = dt.datetime(2025, 7, 15, 16, 0, tzinfo=dt.UTC)
-GOOD = {
-    "zone_temp": 74.0,
-    "outdoor_temp": 88.0,
-    "solar": 420.0,
-    "occupancy": 3,
-    "timestamp": "2025-07-15T11:55:00",
-}
+NOW = OBS_NOW  # 12:00 in New York: occupied
+GOOD = GOOD_OBS
 
 
 def make_bundle_here(folder: Path) -> Path:

@@ -5,7 +5,6 @@ returns finite setpoints inside the bundle's bounds."""
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import math
 import os
@@ -20,15 +19,10 @@ from hypothesis import strategies as st
 from pipeline.deploy.bundle import write_checksums
 from pipeline.deploy.runtime import BundleError, load_controller
 from tests.control_fixtures import small_bundle
+from tests.observations import GOOD_OBS, OBS_NOW
 
-NOW = dt.datetime(2025, 7, 15, 16, 0, tzinfo=dt.UTC)
-GOOD = {
-    "zone_temp": 74.0,
-    "outdoor_temp": 88.0,
-    "solar": 420.0,
-    "occupancy": 3,
-    "timestamp": "2025-07-15T11:55:00",
-}
+NOW = OBS_NOW  # 12:00 in New York: occupied
+GOOD = GOOD_OBS
 
 
 @pytest.fixture(scope="module")

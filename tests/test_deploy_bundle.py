@@ -27,18 +27,13 @@ from pipeline.hvac.comfort import local_hour, occupied_array
 from pipeline.hvac.policy_controller import setpoints
 from pipeline.site.units import to_si
 from tests.control_fixtures import zone
+from tests.observations import GOOD_OBS, OBS_NOW
 
 # `make mutation` runs these once per mutant of the shield: a smaller draw there (each drawn
 # case still checks every bound), the full one in `make test`
 EXAMPLES = (25, 25) if "MUTANT_UNDER_TEST" in os.environ else (150, 200)
-NOW = dt.datetime(2025, 7, 15, 16, 0, tzinfo=dt.UTC)  # 12:00 in New York: occupied
-GOOD = {
-    "zone_temp": 74.0,
-    "outdoor_temp": 88.0,
-    "solar": 420.0,
-    "occupancy": 3,
-    "timestamp": "2025-07-15T11:55:00",
-}
+NOW = OBS_NOW  # 12:00 in New York: occupied
+GOOD = GOOD_OBS
 
 
 @pytest.fixture(scope="module")
