@@ -171,17 +171,17 @@ def ingest_files(
     fingerprint, spec = site_fingerprint(site)
     archive = paths.raw_archive_dir(name)
     source.remove_stale_parts(archive)
-    given: list[source.Source] = []
+    parts: list[Path] = []  # the snapshots; whatever was not renamed into the archive goes
     try:
+        given = []
         for f in files:  # each read once, into a snapshot beside the archive (see source.py)
             data, sha, mtime = source.snapshot(Path(f), archive, site.trends.max_file_mb)
-            given.append(source.Source(Path(f), sha, mtime, "csv", data=data))
-            given[-1] = source.inspect(Path(f), site.trends.delimiter, data, sha, mtime)
+            parts.append(data)
+            given.append(source.inspect(Path(f), site.trends.delimiter, data, sha, mtime))
         return _ingest(con, site, given, reprocess, now, fingerprint, spec)
-    finally:  # whatever was not renamed into the archive goes
-        for g in given:
-            if g.data is not None:
-                g.data.unlink(missing_ok=True)
+    finally:
+        for part in parts:
+            part.unlink(missing_ok=True)
 
 
 def _ingest(
