@@ -73,6 +73,11 @@ BAD = [
     ("plausible_ranges.solar", [0, float("inf")], "plausible_ranges.solar"),
     ("policy", "../policy.onnx", "policy: '../policy.onnx' is not a file name"),
     ("actuators", KeyError, "missing key(s) actuators"),
+    ("comfort_guard_k", -0.1, "comfort_guard_k: expected a number of K in [0, 2], got -0.1"),
+    ("comfort_guard_k", float("nan"), "comfort_guard_k: expected a number of K in [0, 2]"),
+    ("comfort_guard_k", "0.2", "comfort_guard_k: expected a number of K in [0, 2], got '0.2'"),
+    ("comfort_guard_k", True, "comfort_guard_k: expected a number of K in [0, 2], got True"),
+    ("comfort_guard_k", 2.5, "comfort_guard_k: expected a number of K in [0, 2], got 2.5"),
 ]
 
 
@@ -81,6 +86,15 @@ def test_bad_content_refuses_to_load_in_one_line(bundle, tmp_path, key, value, n
     with pytest.raises(BundleError) as e:
         load_controller(_copy(bundle, tmp_path, _set(key, value)))
     assert named in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_a_bundle_without_the_guard_key_loads_with_the_guard_off(bundle, tmp_path) -> None:
+    """Bundles made before the comfort guard carry no `comfort_guard_k`: 0, the guard off."""
+    from pipeline.site.config import ControlSettings
+
+    assert load_controller(bundle).guard_band_k == ControlSettings().comfort_guard_k > 0
+    older = load_controller(_copy(bundle, tmp_path, _set("comfort_guard_k", KeyError)))
+    assert older.guard_band_k == 0.0
 
 
 def test_a_list_for_bundle_json_and_a_corrupt_policy_refuse(bundle, tmp_path) -> None:
@@ -181,6 +195,7 @@ KEYS = st.sampled_from(
         "units.supply_airflow",
         "timezone",
         "policy",
+        "comfort_guard_k",
     ]
 )
 OBS = st.fixed_dictionaries(

@@ -102,3 +102,31 @@ def test_ingest_group_materialises(tmp_path: Path, isolated_state: Path) -> None
     }
     parquet = pd.read_parquet(isolated_state / "clean" / "test-wide" / "clean_15min.parquet")
     assert len(parquet) == 200 and parquet["gap_flag"].iloc[5] == 0
+
+
+def test_a_command_with_an_assets_config_runs_that_asset_again() -> None:
+    defs = load_defs()
+    """`evaluate-controller --seed 1` passes the agent's config: with every upstream asset
+    already materialised, the run must still train (or re-use) the seed's agent and evaluate
+    that one, not the stored seed-0 agent with the seed silently ignored."""
+    from pipeline.cli.state_runs import missing_selection
+    from pipeline.defs.partitions import register_sites
+
+    site = "virtual-office"
+    with dg.instance_for_test() as inst:
+        register_sites(inst, [site])
+        graph = defs.resolve_asset_graph()
+        target = "controller_evaluation"
+        up = dg.AssetSelection.assets(target).upstream().resolve(graph)
+
+        def selected(configured: tuple[str, ...] = ()) -> set[str]:
+            sel = missing_selection(defs, inst, target, site, configured)
+            return {k.to_user_string() for k in sel.resolve(graph)}
+
+        assert selected() == {k.to_user_string() for k in up}  # nothing materialised yet
+        for k in up:
+            if k.to_user_string() != target:
+                inst.report_runless_asset_event(dg.AssetMaterialization(k, partition=site))
+        assert selected() == {target}
+        assert selected(("sac_agent",)) == {"sac_agent", target}
+        assert selected(("not_an_upstream_asset",)) == {target}

@@ -21,10 +21,11 @@ from pipeline.control.sac import SacConfig, make_agent
 from pipeline.deploy.bundle import make_bundle
 from pipeline.deploy.runtime import BundleError, DeployedController, load_controller
 from pipeline.hvac import agent_io
+from pipeline.hvac.agent_io import setpoints
 from pipeline.hvac.ahu import COIL_DEADBAND_K, SiteObservation
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import local_hour, occupied_array
-from pipeline.hvac.policy_controller import setpoints
+from pipeline.hvac.comfort_guard import guard
 from pipeline.site.units import to_si
 from tests.control_fixtures import zone
 from tests.observations import GOOD_OBS, OBS_NOW
@@ -137,8 +138,8 @@ def test_any_observation_gives_bounded_actions_and_names_the_path(
     obs = (GOOD | obs) if mix_good else obs
     out = controller.act(obs, now=NOW)
     lim = controller.limits
-    assert out["decided_by"] in ("policy", "fallback")
-    assert out["decided_by"] == "policy" or out["reasons"]  # a fallback always says why
+    assert out["decided_by"] in ("policy", "comfort_guard", "fallback")
+    assert out["decided_by"] == "policy" or out["reasons"]  # a fallback or guard says why
     q, q_out, t = out["supply_airflow_m3s"], out["outdoor_airflow_m3s"], out["supply_temp_c"]
     assert all(math.isfinite(v) for v in (q, q_out, t))
     assert lim.supply_airflow_min_occupied_m3s <= q <= lim.supply_airflow_max_m3s  # occupied
@@ -243,7 +244,6 @@ def test_act_is_sb3s_predict_on_valid_observations(made, utc_hour: int) -> None:
         stamp = now.astimezone(controller.tz).replace(tzinfo=None).isoformat()
         obs = GOOD | {"zone_temp": zone_f, "timestamp": stamp}
         out = controller.act(obs, now=now)
-        assert out["decided_by"] == "policy", out["reasons"]
         site = _site_obs(controller, obs, now)
         hour = local_hour(site.local_time)
         vec = agent_io.observation(
@@ -257,6 +257,18 @@ def test_act_is_sb3s_predict_on_valid_observations(made, utc_hour: int) -> None:
         )
         a, _ = agent.predict(vec, deterministic=True)
         a = np.clip(np.asarray(a, float).reshape(-1), -1, 1)
+        # the comfort guard, as the bundle's spec sets it: the rules' action near a bound
+        a, why = guard(
+            a,
+            vec,
+            hour,
+            site.zone_temp_c,
+            site.outdoor_temp_c,
+            controller.comfort,
+            controller.limits,
+            controller.guard_band_k,
+        )
+        assert out["decided_by"] == ("policy" if why is None else "comfort_guard"), out
         want = setpoints(
             a, hour, controller.comfort, controller.limits, site.zone_temp_c, site.outdoor_temp_c
         )
@@ -394,8 +406,9 @@ def test_the_timestamp_rule_at_its_edges(bundle_dir: Path, stamp, decided, reaso
 
 def test_plausible_ranges_include_their_ends(bundle_dir: Path) -> None:
     controller = load_controller(bundle_dir)  # zone_temp 0..50 degC = 32..122 degF
-    for zone_f in (32.0, 122.0):
-        assert controller.act(GOOD | {"zone_temp": zone_f}, now=NOW)["decided_by"] == "policy"
+    for zone_f in (32.0, 122.0):  # far outside the comfort bounds: the guard may condition
+        out = controller.act(GOOD | {"zone_temp": zone_f}, now=NOW)
+        assert out["decided_by"] in ("policy", "comfort_guard"), out["reasons"]
     assert controller.act(GOOD | {"zone_temp": 122.1}, now=NOW)["decided_by"] == "fallback"
 
 

@@ -185,7 +185,12 @@ def benchmarks_markdown() -> str:
 
     root = Path(__file__).resolve().parents[2]
     out: list[str] = []
-    for script in sorted((root / "benchmarks").glob("bench_*.py")):
+    # bench_*: measurements; choose_*: settings chosen on validation data, with their table
+    scripts = [
+        *(root / "benchmarks").glob("bench_*.py"),
+        *(root / "benchmarks").glob("choose_*.py"),
+    ]
+    for script in sorted(scripts):
         page = root / "docs" / "benchmarks" / f"{script.stem}.md"
         doc = (script.read_text().split('"""')[1].strip().splitlines() or [""])[0]
         out += [f"## `{script.name}`", "", doc, ""]

@@ -44,14 +44,18 @@ def materialised(inst: Any, key: Any, site: str) -> bool:
     return bool(records)
 
 
-def missing_selection(defs: Any, inst: Any, target: str, site: str) -> Any:
-    """`target`, plus every upstream asset never materialised for `site` and what lies
-    between them."""
+def missing_selection(
+    defs: Any, inst: Any, target: str, site: str, configured: tuple[str, ...] = ()
+) -> Any:
+    """`target`, plus every upstream asset never materialised for `site` or given a config
+    (`configured`: `--seed 1` must train the seed's agent, not evaluate the stored one), and
+    what lies between them."""
     import dagster as dg
 
     graph = defs.resolve_asset_graph()
     up = dg.AssetSelection.assets(target).upstream().resolve(graph)
-    missing = [k for k in up if not materialised(inst, k, site)]
+    named = {dg.AssetKey(n) for n in configured}
+    missing = [k for k in up if k in named or not materialised(inst, k, site)]
     sel: Any = dg.AssetSelection.assets(target)
     if missing:
         between = (
@@ -75,7 +79,7 @@ def materialize(target: str, run_config: dict[str, Any], site: str | None = None
     defs = load_defs()
     inst = instance()
     register_sites(inst, [site])
-    sel = missing_selection(defs, inst, target, site)
+    sel = missing_selection(defs, inst, target, site, tuple(run_config))
     keys = sel.resolve(defs.resolve_asset_graph())
     ops = {name: v for name, v in run_config.items() if dg.AssetKey(name) in keys}
     result = dg.materialize(

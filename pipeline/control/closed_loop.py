@@ -252,9 +252,14 @@ def evaluate_agent(
 ) -> dict[str, Any]:
     """The evaluate-controller JSON contract (docs/control.md). With `ensemble`, the
     model-predictive peer (`control/mpc.py`, over those members) runs as one more row."""
-    controllers: dict[str, Any] = {
-        "agent": lambda: PolicyController(policy, site.comfort, site.actuators)
-    }
+    band = site.control.comfort_guard_k
+    agents: list[PolicyController] = []  # the on-site run's, for the comfort guard's share
+
+    def agent() -> PolicyController:
+        agents.append(PolicyController(policy, site.comfort, site.actuators, band))
+        return agents[-1]
+
+    controllers: dict[str, Any] = {"agent": agent}
     controllers |= {k: (lambda c=c: c) for k, c in baselines(site).items()}
     controllers["prior_rules"] = lambda: PolicyController(
         lambda obs: prior_action(obs, site.comfort, site.actuators), site.comfort, site.actuators
@@ -278,6 +283,7 @@ def evaluate_agent(
             + (f", about {left:.0f} s left)" if left is not None else ")")
         )
         runs[name] = run_on_site(make(), site, plan)
+    on_site = agents[0]
     k = {name: kpis(df, site) for name, df in runs.items()}
     history = history_before(clean, plan.start, site.site.timezone, bundle.config.encoder_len)
     in_model = {
@@ -307,6 +313,9 @@ def evaluate_agent(
         "cost_saving_fraction": _saving(a["cost"], b["cost"]),
         "agent_violation_ch_per_day": a["comfort_violation_ch_per_day"],
         "baseline_violation_ch_per_day": b["comfort_violation_ch_per_day"],
+        # the comfort guard (hvac/comfort_guard.py), as the bundle runs it
+        "comfort_guard_k": band,
+        "agent_guard_share": round(on_site.guarded / max(on_site.steps, 1), 4),
         "agent_electric_kwh": a["electric_kwh"],
         "baseline_electric_kwh": b["electric_kwh"],
         "agent_cost": a["cost"],

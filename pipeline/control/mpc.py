@@ -30,9 +30,9 @@ import torch
 from pipeline.control.core import apply_action, step_reward
 from pipeline.control.reward import DEFAULT, F_PER_K, RewardWeights
 from pipeline.hvac import agent_io
+from pipeline.hvac.agent_io import setpoints
 from pipeline.hvac.ahu import AhuAction, SiteObservation
 from pipeline.hvac.comfort import local_hour
-from pipeline.hvac.policy_controller import setpoints
 from pipeline.modnn.stepper import StepState, ZoneStepper
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import FEATURES, W_SLICE

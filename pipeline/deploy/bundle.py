@@ -85,6 +85,7 @@ def bundle_spec(site: SiteConfig) -> dict[str, Any]:
         "a setpoint within 1 K of the mixed air leaves the coils off",
         "comfort": site.comfort.model_dump(),
         "actuators": site.actuators.model_dump(),
+        "comfort_guard_k": site.control.comfort_guard_k,
         "units": units,
         "plausible_ranges": {r: list(site.plausible_range(r)) for r in INPUT_ROLES},
         "obs_scaling": {

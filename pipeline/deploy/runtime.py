@@ -8,6 +8,9 @@ The shield, in order, on every call (`act` never raises):
    and a timestamp no older than one step (and not from the future) -> otherwise the
    Guideline-36 fallback decides, and `reasons` says which input failed;
 2. the policy (ONNX): an error or a non-finite output -> the fallback, with the reason;
+   then the comfort guard (`hvac/comfort_guard.py`, the bundle's `comfort_guard_k`): within
+   that band of a comfort bound the rules' conditioning when it is the stronger
+   (`decided_by` "comfort_guard", with the reason);
 3. whoever decided, the setpoints are clipped to Table 2 by local time, Q_out <= Q_sup and
    the minimum outdoor air while occupied; `clipped` says whether the clip changed anything.
 The controller keeps its previous action (part of the policy's observation), as in training.
@@ -31,10 +34,11 @@ from pydantic import ValidationError
 
 from pipeline.constants import STEP_MINUTES
 from pipeline.hvac import agent_io
+from pipeline.hvac.agent_io import setpoints
 from pipeline.hvac.ahu import AhuAction, SiteObservation
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import local_hour, occupied_array
-from pipeline.hvac.policy_controller import setpoints
+from pipeline.hvac.comfort_guard import guard
 from pipeline.site.config import Actuators, Comfort
 from pipeline.site.units import to_si
 
@@ -143,6 +147,8 @@ class DeployedController:
         self.ranges: dict[str, tuple[float, float]] = {
             k: tuple(v) for k, v in spec["plausible_ranges"].items()
         }  # type: ignore[misc]
+        # a bundle of an earlier format carries no guard: 0 is off
+        self.guard_band_k = float(spec.get("comfort_guard_k", 0.0))
         self.input_name = session.get_inputs()[0].name
         self.prev = np.zeros(agent_io.N_ACTIONS)
         self.fallback = Guideline36Baseline(
@@ -214,13 +220,15 @@ class DeployedController:
         return site_obs, reasons
 
     # --- deciding ---------------------------------------------------------------------
-    def _policy(self, o: SiteObservation, reasons: list[str]) -> np.ndarray | None:
+    def _policy(self, o: SiteObservation, reasons: list[str]) -> tuple[np.ndarray, str] | None:
+        """(the action, who decided it: "policy" or "comfort_guard"), or None to fall back."""
+        hour = local_hour(o.local_time)
         vec = agent_io.observation(
             o.zone_temp_c,
             o.outdoor_temp_c,
             o.solar_w_m2,
             o.occupancy,
-            local_hour(o.local_time),
+            hour,
             self.prev,
             self.comfort,
         )
@@ -236,21 +244,34 @@ class DeployedController:
         if a.shape != (agent_io.N_ACTIONS,) or not np.isfinite(a).all():
             reasons.append(f"policy: unusable output {a.tolist()}")
             return None
-        return np.clip(a, -1.0, 1.0)
+        a, why = guard(
+            np.clip(a, -1.0, 1.0),
+            vec,
+            hour,
+            o.zone_temp_c,
+            o.outdoor_temp_c,
+            self.comfort,
+            self.limits,
+            self.guard_band_k,
+        )
+        if why is not None:
+            reasons.append(f"comfort guard: {why}")
+        return a, "policy" if why is None else "comfort_guard"
 
     def act(self, observation: Any, now: dt.datetime | None = None) -> dict[str, Any]:
         now = now or dt.datetime.now(dt.UTC)
         now = now if now.tzinfo else now.replace(tzinfo=self.tz)
         try:
             site_obs, reasons = self._read(observation, now)
-            a = None if reasons else self._policy(site_obs, reasons)
+            decision = None if reasons else self._policy(site_obs, reasons)
             hour = local_hour(site_obs.local_time)
             temps = (site_obs.zone_temp_c, site_obs.outdoor_temp_c)
             occupied = occupied_array(np.array([hour]), self.comfort)
-            if a is not None:
+            if decision is not None:
+                a, decided = decision
                 wanted = agent_io.to_setpoints(a, self.limits, *temps, occupied)
                 action = setpoints(a, hour, self.comfort, self.limits, *temps)
-                self.prev, decided = a, "policy"
+                self.prev = a
                 raw = (float(wanted[0][0]), float(wanted[1][0]), float(wanted[2][0]))
             else:
                 fb = self.fallback.act(site_obs)
@@ -359,6 +380,16 @@ def _spec(folder: Path) -> dict[str, Any]:
         ZoneInfo(tz)
     except (ValueError, KeyError, OSError, ZoneInfoNotFoundError) as e:
         raise BundleError(f"{where}: timezone: {tz!r} is not an IANA time zone") from e
+    band = spec.get("comfort_guard_k", 0.0)
+    if (
+        isinstance(band, bool)
+        or not isinstance(band, int | float)
+        or not math.isfinite(band)
+        or not 0.0 <= band <= 2.0
+    ):
+        raise BundleError(
+            f"{where}: comfort_guard_k: expected a number of K in [0, 2], got {band!r}"
+        )
     policy = spec["policy"]
     if not isinstance(policy, str) or "/" in policy or policy in ("", ".", ".."):
         raise BundleError(f"{where}: policy: {policy!r} is not a file name of the bundle")

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.hvac.ahu import clip_arrays, mixed_temp_c
-from pipeline.hvac.comfort import bounds_array
+from pipeline.hvac.ahu import AhuAction, clip_arrays, coil_deadband, mixed_temp_c
+from pipeline.hvac.comfort import bounds_array, occupied_array
 from pipeline.site.config import Actuators, Comfort
 
 N_ACTIONS = 3  # supply airflow, outdoor airflow, supply temperature
@@ -97,6 +97,26 @@ def to_setpoints(
     down = np.maximum(-a[:, 2] - COIL_OFF_BAND, 0.0) / (1.0 - COIL_OFF_BAND)
     up = np.maximum(a[:, 2] - COIL_OFF_BAND, 0.0) / (1.0 - COIL_OFF_BAND)
     return q_sup, q_out, mix - down * (mix - t_lo) + up * (t_hi - mix)
+
+
+def setpoints(
+    action: np.ndarray,
+    hour: float,
+    comfort: Comfort,
+    limits: Actuators,
+    zone_temp_c: float,
+    outdoor_temp_c: float,
+) -> AhuAction:
+    """A normalised action as the AHU setpoints the site accepts at this local hour and these
+    zone and outdoor temperatures (the supply action is relative to the mixed air); a supply
+    setpoint inside the coil deadband around the mixed air becomes the mixed air (both coils
+    off), as in the training environment."""
+    occupied = occupied_array(np.array([hour]), comfort)
+    wanted = to_setpoints(action, limits, zone_temp_c, outdoor_temp_c, occupied)
+    q_sup, q_out, t_sup = clip_arrays(*wanted, limits, occupied, min_outdoor_air=True)
+    t_sup = coil_deadband(t_sup, mixed_temp_c(q_sup, q_out, zone_temp_c, outdoor_temp_c))
+    t_sup = np.clip(t_sup, limits.supply_temp_min_c, limits.supply_temp_max_c)
+    return AhuAction(float(q_sup[0]), float(q_out[0]), float(t_sup[0]))
 
 
 def from_setpoints(

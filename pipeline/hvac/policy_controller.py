@@ -12,45 +12,28 @@ from collections.abc import Callable
 import numpy as np
 
 from pipeline.hvac import agent_io
-from pipeline.hvac.ahu import (
-    AhuAction,
-    SiteObservation,
-    clip_arrays,
-    coil_deadband,
-    mixed_temp_c,
-)
-from pipeline.hvac.comfort import local_hour, occupied_array
+from pipeline.hvac.agent_io import setpoints
+from pipeline.hvac.ahu import AhuAction, SiteObservation
+from pipeline.hvac.comfort import local_hour
+from pipeline.hvac.comfort_guard import guard
 from pipeline.site.config import Actuators, Comfort
 
 Policy = Callable[[np.ndarray], np.ndarray]  # (N, N_OBS) float32 -> (N, 3) in [-1, 1]
 
 
-def setpoints(
-    action: np.ndarray,
-    hour: float,
-    comfort: Comfort,
-    limits: Actuators,
-    zone_temp_c: float,
-    outdoor_temp_c: float,
-) -> AhuAction:
-    """A normalised action as the AHU setpoints the site accepts at this local hour and these
-    zone and outdoor temperatures (the supply action is relative to the mixed air); a supply
-    setpoint inside the coil deadband around the mixed air becomes the mixed air (both coils
-    off), as in the training environment."""
-    occupied = occupied_array(np.array([hour]), comfort)
-    wanted = agent_io.to_setpoints(action, limits, zone_temp_c, outdoor_temp_c, occupied)
-    q_sup, q_out, t_sup = clip_arrays(*wanted, limits, occupied, min_outdoor_air=True)
-    t_sup = coil_deadband(t_sup, mixed_temp_c(q_sup, q_out, zone_temp_c, outdoor_temp_c))
-    t_sup = np.clip(t_sup, limits.supply_temp_min_c, limits.supply_temp_max_c)
-    return AhuAction(float(q_sup[0]), float(q_out[0]), float(t_sup[0]))
-
-
 class PolicyController:
-    """Keeps the previous action (part of the observation), as the training environment does."""
+    """Keeps the previous action (part of the observation), as the training environment does.
 
-    def __init__(self, policy: Policy, comfort: Comfort, limits: Actuators) -> None:
+    With `guard_band_k` > 0 the comfort guard (`hvac/comfort_guard.py`) runs on each step, as
+    it does in the deployable bundle; `guarded` counts the steps it took over."""
+
+    def __init__(
+        self, policy: Policy, comfort: Comfort, limits: Actuators, guard_band_k: float = 0.0
+    ) -> None:
         self.policy, self.comfort, self.limits = policy, comfort, limits
+        self.guard_band_k = guard_band_k
         self.prev = np.zeros(agent_io.N_ACTIONS)
+        self.steps = self.guarded = 0
 
     def observe(self, obs: SiteObservation) -> np.ndarray:
         return agent_io.observation(
@@ -64,7 +47,20 @@ class PolicyController:
         )
 
     def act(self, obs: SiteObservation) -> AhuAction:
-        a = np.clip(np.asarray(self.policy(self.observe(obs)), float).reshape(-1)[:3], -1, 1)
-        self.prev = a
+        vec = self.observe(obs)
+        a = np.clip(np.asarray(self.policy(vec), float).reshape(-1)[:3], -1, 1)
         hour = local_hour(obs.local_time)
+        a, why = guard(
+            a,
+            vec,
+            hour,
+            obs.zone_temp_c,
+            obs.outdoor_temp_c,
+            self.comfort,
+            self.limits,
+            self.guard_band_k,
+        )
+        self.steps += 1
+        self.guarded += why is not None
+        self.prev = a
         return setpoints(a, hour, self.comfort, self.limits, obs.zone_temp_c, obs.outdoor_temp_c)

@@ -1,0 +1,131 @@
+"""Choose `[control] comfort_guard_k` on the days the agent was trained and validated on,
+never the test days: the state's agent runs in closed loop on the virtual site over the train
+and validation spans, once per guard band, beside Guideline 36 with its economizer and the rules
+alone on the same days.
+
+    .venv/bin/python benchmarks/choose_comfort_guard.py [--site sites/virtual_office.toml]
+        [--bands 0,0.1,0.2,0.3,0.4] [--json PATH]
+
+Run after `make demo` (it reads the demo's state: the clean table, the spans and the agent).
+The choice: the largest electric saving at the comfort rule; among bands within 0.5 % of it,
+the widest (the guard is there for the days validation did not see).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import docs_page
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pipeline import paths  # noqa: E402
+from pipeline.control.closed_loop import baselines, kpis, run_on_site  # noqa: E402
+from pipeline.control.evaluation import plan_for  # noqa: E402
+from pipeline.defs.io_manager import decode  # noqa: E402
+from pipeline.hvac.policy_controller import PolicyController  # noqa: E402
+from pipeline.hvac.prior_policy import prior_action  # noqa: E402
+from pipeline.site.config import load_site  # noqa: E402
+
+
+def handoff(asset: str, site: str) -> object:
+    return decode(json.loads((paths.state_dir() / "assets" / asset / f"{site}.json").read_text()))
+
+
+def saving(agent: float, base: float) -> float:
+    return round(1.0 - agent / base, 4)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--site", default="sites/virtual_office.toml")
+    ap.add_argument("--bands", default="0,0.1,0.2,0.3,0.4")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    from pipeline.control.build import load_policy
+
+    site = load_site(args.site)
+    name = site.site.name
+    rw, agent = handoff("regime_windows", name), handoff("sac_agent", name)
+    tz = site.site.timezone
+    first = rw.spans.train.start_ts.tz_convert(tz)
+    start = first.date() + dt.timedelta(days=int((first.hour, first.minute) != (0, 0)))
+    stop = rw.spans.val.stop_ts.tz_convert(tz).date()  # the first test day: not included
+    plan = replace(plan_for(rw, site, 1, "dulles"), start=start, days=(stop - start).days)
+    print(f"{plan.days} train and validation days {plan.dates[0]} .. {plan.dates[-1]}", flush=True)
+    limit = site.control.max_violation_ch_per_day
+    rows: dict[str, dict] = {}
+    t0 = time.perf_counter()
+    base = kpis(run_on_site(baselines(site)["baseline"], site, plan), site)
+    rules = PolicyController(
+        lambda o: prior_action(o, site.comfort, site.actuators), site.comfort, site.actuators
+    )
+    rows["rules alone"] = kpis(run_on_site(rules, site, plan), site)
+    policy = load_policy(agent)
+    for band in [float(b) for b in args.bands.split(",")]:
+        c = PolicyController(policy, site.comfort, site.actuators, guard_band_k=band)
+        k = kpis(run_on_site(c, site, plan), site)
+        rows[f"agent, guard {band:g} K"] = k | {"guard_share": round(c.guarded / c.steps, 4)}
+        print(f"  band {band:g}: done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    limit = max(limit, base["comfort_violation_ch_per_day"])
+    table = []
+    for label, k in rows.items():
+        table.append(
+            {
+                "controller": label,
+                "saving_fraction": saving(k["electric_kwh"], base["electric_kwh"]),
+                "violation_ch_per_day": k["comfort_violation_ch_per_day"],
+                "electric_kwh": k["electric_kwh"],
+                "guard_share": k.get("guard_share"),
+            }
+        )
+    ok = [r for r in table if r["guard_share"] is not None and r["violation_ch_per_day"] <= limit]
+    chosen = None
+    if ok:
+        best = max(r["saving_fraction"] for r in ok)
+        chosen = max(
+            (r for r in ok if r["saving_fraction"] >= best - 0.005),
+            key=lambda r: float(r["controller"].split()[2]),
+        )["controller"]
+    lines = [
+        f"{plan.days} train and validation days {plan.dates[0]} .. {plan.dates[-1]}; G36 with "
+        f"its economizer {base['electric_kwh']:.1f} kWh; comfort limit {limit:.3f} degC*h/day.",
+        "",
+        "| controller | electric saving | violation degC*h/day | guard share |",
+        "| --- | --- | --- | --- |",
+    ]
+    for r in table:
+        share = "" if r["guard_share"] is None else f"{r['guard_share']:.1%}"
+        mark = " (chosen)" if r["controller"] == chosen else ""
+        lines.append(
+            f"| {r['controller']}{mark} | {r['saving_fraction']:.1%} | "
+            f"{r['violation_ch_per_day']:.3f} | {share} |"
+        )
+    print("\n".join(lines))
+    out = {
+        "days": plan.dates,
+        "baseline_electric_kwh": base["electric_kwh"],
+        "comfort_limit_ch_per_day": limit,
+        "rows": table,
+        "chosen": chosen,
+        "agent": agent.key,
+    }
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1))
+    docs_page.write(
+        "choose_comfort_guard",
+        "The comfort guard's band, chosen on the train and validation days",
+        {"chosen": chosen, "agent": agent.key, "seconds": round(time.perf_counter() - t0, 1)},
+        notes="\n".join(lines),
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
