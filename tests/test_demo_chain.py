@@ -221,6 +221,24 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
         "version"
     ]
     assert dep["pimodnn_aliases"]["production"] is not None  # its consistency checks passed
+    assert {"comfort_guard_k", "agent_guard_share"} <= set(ev)
+    # one verdict: the asset's and the MLflow version's description are the same table
+    import mlflow
+
+    from pipeline.tracking import configure_mlflow
+
+    configure_mlflow()
+    client = mlflow.MlflowClient()
+    head = "**production**" if dep["production"] else "**candidate**"
+    assert dep["verdict"].startswith(head) and "| electric saving vs G36" in dep["verdict"]
+    assert client.get_model_version(dep["model_name"], dep["version"]).description == dep["verdict"]
+    assert client.get_registered_model(dep["model_name"]).description
+    # the ensemble's members are runs, nested under the ensemble's run
+    runs = mlflow.search_runs(experiment_names=["thermopilot"], output_format="list")
+    parents = [r for r in runs if r.info.run_name == f"pimodnn_ensemble-{SITE}"]
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parents[0].info.run_id]
+    members = SMALL_CONTROL["pimodnn_ensemble"]["config"]["members"]
+    assert len(parents) == 1 and len(children) == members - 1
 
 
 def test_site_file_of_the_demo_is_the_virtual_one() -> None:

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -445,3 +446,37 @@ def test_a_list_is_not_an_observation_and_negative_sun_is_none(bundle_dir: Path)
     assert controller.act(GOOD | {"solar": -3.0}, now=NOW)["decided_by"] == "policy"
     solar = agent_io.OBS_NAMES.index("solar")
     assert session.seen[-1][solar] == 0.0  # clamped at 0 W/m2 before the policy sees it
+
+
+def test_the_registered_pyfunc_has_its_signature_and_decides_like_act(
+    bundle_dir: Path, isolated_state
+) -> None:
+    """The controller as MLflow users load it: the version's signature names every input role
+    and every output, the experiment is a classic one (not MLflow 3's GenAI view), and the
+    pyfunc's predict gives what `act` gives on the same observation."""
+    from pipeline.deploy import registry
+    from pipeline.tracking import EXPERIMENT_KIND, configure_mlflow
+
+    mlflow = configure_mlflow()
+    exp = mlflow.get_experiment_by_name("thermopilot")
+    assert all(exp.tags.get(k) == v for k, v in EXPERIMENT_KIND.items())
+    with mlflow.start_run():
+        version = registry.register_controller(mlflow, bundle_dir, "sig-site-controller", {})
+    uri = f"models:/sig-site-controller/{version}"
+    info = mlflow.models.get_model_info(uri)
+    assert info.signature.inputs.input_names() == [
+        "zone_temp",
+        "outdoor_temp",
+        "solar",
+        "occupancy",
+        "timestamp",
+    ]
+    assert "decided_by" in info.signature.outputs.input_names()
+    model = mlflow.pyfunc.load_model(uri)
+    now = dt.datetime.now(dt.UTC).replace(microsecond=0)
+    stamp = now.astimezone(load_controller(bundle_dir).tz).replace(tzinfo=None).isoformat()
+    obs = {k: float(v) for k, v in GOOD.items() if k != "timestamp"} | {"timestamp": stamp}
+    got = model.predict(pd.DataFrame([obs]))
+    want = load_controller(bundle_dir).act(obs)
+    assert got["decided_by"].iloc[0] == want["decided_by"] != "fallback"
+    assert got["supply_temp_c"].iloc[0] == pytest.approx(want["supply_temp_c"])

@@ -12,6 +12,7 @@ import dagster as dg
 import pytest
 
 from pipeline.defs.drift import (
+    NO_BOUNDARY,
     drift_tick,
     landing_sensor,
     residual_drift_sensor,
@@ -59,6 +60,9 @@ CASES = [
     (residuals(12, "2025-07-01", 12.0), None, 1, 1, None),
     (residuals(12, "2025-07-01", 12.0), {"observed": ["2025-07-01"]}, 1, 0, None),
     (residuals(12, "2025-07-01", 12.0), {"requested": ["2025-07-01"]}, 0, 0, "already requested"),
+    # what model_residuals writes while no streak suggested a boundary: no boundary, however
+    # long the streak field reads
+    (residuals(12, NO_BOUNDARY, 12.0), None, 0, 0, "for 12 of 3 days: no drift"),
 ]
 
 
@@ -147,3 +151,19 @@ def test_the_weekly_retrain_is_due_at_each_sites_own_monday_three_am() -> None:
         "tokyo": "2026-12-14"
     }
     assert weekly_due(sites, dt.datetime(2026, 12, 14, 9, tzinfo=dt.UTC)) == {}
+
+
+def test_the_residuals_plot_shows_the_threshold_the_streak_and_the_boundary() -> None:
+    """model_residuals' plot: a PNG for a drifting series and for one with no day yet."""
+    from pipeline.deploy.drift import Residuals
+    from pipeline.deploy.drift_view import residuals_png
+
+    daily = [
+        {"date": f"2025-08-{d:02d}", "mae_c": m, "ratio": m / 0.2}
+        for d, m in zip(range(1, 9), [0.2, 0.22, 0.18, 0.5, 0.6, 0.55, 0.7, 0.65], strict=True)
+    ]
+    rep = Residuals(daily, 0.2, 2.0, 3, 5, "2025-08-04", 5.0, 3.25)
+    png = residuals_png(rep)
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    empty = residuals_png(Residuals([], 0.2, 2.0, 3, 0, None, 0.0, None))
+    assert empty[:8] == b"\x89PNG\r\n\x1a\n"

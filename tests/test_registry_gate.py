@@ -292,3 +292,73 @@ def test_the_gates_words_and_numbers_are_exact() -> None:
         "why": [],
         "numbers": {"x": 1.0},
     }
+
+
+# --- one verdict: the table every page prints ----------------------------------------------
+
+
+def test_the_verdict_table_shows_each_figure_its_bar_and_the_decision(mlflow) -> None:
+    """The worse-than-baseline agent: the table's head says candidate with the reason, the
+    saving row is FAIL with its number and bar, comfort passes with its worst day beside it,
+    and the MLflow version's description is that same table."""
+    from pipeline.deploy.verdict import verdict_rows, verdict_table
+
+    worse = {
+        "saving_fraction": -0.12,
+        "agent_violation_ch_per_day": 0.031,
+        "agent_electric_kwh": 97.9,
+        "baseline_electric_kwh": 87.4,
+        "coil_saving_fraction": 0.215,
+        "cost_saving_fraction": -0.08,
+        "prior_rules_saving_fraction": 0.088,
+        "agent_worst_day": "2025-08-08",
+        "agent_worst_day_violation_ch": 0.25,
+        "agent_days_over_limit": ["2025-08-08"],
+    }
+    results = [
+        consistency_gate(REPORT, 0.5),
+        closed_loop_gate(worse, comfort_limit=0.10, min_saving=0.05),
+        bundle_gate(checksum_ok=True, onnx_max_abs_diff=2e-7, shield_ok=True),
+    ]
+    rows = {r[0]: r[1:] for r in verdict_rows(results, worse)}
+    assert rows["electric saving vs G36 with its economizer"] == ("-12.0%", "≥ 5.0%", "**FAIL**")
+    assert rows["comfort violation [°C·h/day], mean"] == ("0.031", "≤ 0.100", "pass")
+    assert rows["electricity [kWh], agent / baseline"] == ("97.9 / 87.4", "—", "—")
+    assert rows["worst day [°C·h] (2025-08-08)"] == ("0.250", "—", "—")
+    assert rows["days over the comfort limit"] == ("1 (2025-08-08)", "—", "—")
+    assert rows["ONNX vs torch, max abs difference"] == ("2.0e-07", "< 1e-05", "pass")
+    assert rows["zone model MAE [°C]"][2] == "pass"
+    decision = decide(results)
+    table = verdict_table(results, decision, worse)
+    assert table.startswith("**candidate**, not production: closed_loop: electric saving")
+    name = "verdict-site-controller"
+    v1 = _register(mlflow, name)
+    registry.gate_version(mlflow, name, v1, results, description=table)
+    assert mlflow.MlflowClient().get_model_version(name, v1).description == table
+    # a missing figure reads "missing" and fails, as the gate does
+    nan_gate = closed_loop_gate({}, comfort_limit=0.10, min_saving=0.05)
+    rows = {r[0]: r[1:] for r in verdict_rows([nan_gate])}
+    assert rows["electric saving vs G36 with its economizer"] == ("missing", "≥ 5.0%", "**FAIL**")
+    passing = [r for r in results if r.name != "closed_loop"] + [
+        closed_loop_gate(worse | {"saving_fraction": 0.104}, 0.10, 0.05)
+    ]
+    assert verdict_table(passing, decide(passing)).startswith("**production**: every gate passed")
+
+
+def test_a_run_logged_after_the_work_spans_the_work(mlflow) -> None:
+    """The agent and the study are logged once done: their runs must still last as long as
+    the work (MLflow showed 7 s for 17 min of training), and a member's run nests under the
+    ensemble's."""
+    from pipeline.tracking import run_spanning
+
+    with (
+        run_spanning(mlflow, "thermopilot", "parent", 1029.0) as parent,
+        run_spanning(mlflow, "thermopilot", "child", 30.0, nested=True) as child,
+    ):
+        pass
+    client = mlflow.MlflowClient()
+    p, c = client.get_run(parent.info.run_id), client.get_run(child.info.run_id)
+    assert 1029_000 <= p.info.end_time - p.info.start_time < 1029_000 + 60_000
+    assert 30_000 <= c.info.end_time - c.info.start_time < 30_000 + 60_000
+    assert c.data.tags["mlflow.parentRunId"] == p.info.run_id
+    assert p.info.status == c.info.status == "FINISHED"

@@ -68,6 +68,8 @@ def summary(
         "controller_aliases": dep.get("aliases"),
         "pimodnn_aliases": dep.get("pimodnn_aliases"),
         "controller_decision": dep.get("decision"),
+        # the registry gate's figures, bars and results (deploy/verdict.py), as in the UI
+        "controller_verdict": dep.get("verdict"),
         "where": {
             "clean_15min": str(next((state / "clean").glob("*/clean_15min.parquet"), "")),
             "consistency_report": str(next((state / "models").glob("*/report/report.md"), "")),
@@ -114,6 +116,9 @@ def _print(s: dict[str, Any]) -> None:
     print("\n== ThermoPilot demo ==")
     for k, v in rows:
         print(f"  {k:<{width}}  {v}")
+    if s.get("controller_verdict"):
+        print("  the registry gate:")
+        print("\n".join(f"    {line}" for line in s["controller_verdict"].splitlines()))
     print("  where:")
     for k, v in s["where"].items():
         print(f"    {k:<20} {v}")

@@ -69,7 +69,9 @@ def _step_4(gen: dict[str, Any] | None) -> dict[str, str]:
     """Does the agent keep comfort on days outside its training days' outdoor range?"""
     name = "4. agent generalises"
     if gen is None:
-        return {"step": name, "status": TODO, "why": "no closed-loop evaluation of an agent yet"}
+        # the consistency report is made before any agent: the step is decided downstream
+        why = "decided in model_guideline, which reads the closed-loop evaluation of the agent"
+        return {"step": name, "status": TODO, "why": why}
     days = gen.get("days_outside", [])
     lo, hi = gen.get("train_outdoor_range_c", [None, None])
     if not days:

@@ -54,6 +54,7 @@ def build_ensemble(
     base = load_bundle(member0_dir)
     key = config_key(base.config.to_dict(), spans.to_dict(), data_sha256, members)
     dirs, seeds, metrics, rejected = [member0_dir], [base.config.seed], [member0_metrics], []
+    trained: list[dict[str, Any]] = []
     for seed in range(base.config.seed + 1, base.config.seed + members):
         where = cache_dir / key / f"seed{seed}"
         meta = where / "metrics.json"
@@ -62,10 +63,12 @@ def build_ensemble(
             report(f"ensemble member seed {seed}: cached")
         else:
             report(f"ensemble member seed {seed}: training")
+            t0 = time.perf_counter()
             result = fit(clean, spans, replace(base.config, seed=seed))
             m = evaluate(result.bundle, clean, spans, site.model.load_levels_kw)
             save_bundle(result.bundle, where)
             meta.write_text(json.dumps(m, default=str))
+            trained.append({"seed": seed, "seconds": round(time.perf_counter() - t0, 1), **m})
         why = gate(m, site.model.mae_threshold_c)
         if why:
             rejected.append({"seed": seed, "why": why})
@@ -73,7 +76,7 @@ def build_ensemble(
         dirs.append(str(where))
         seeds.append(seed)
         metrics.append({k: m[k] for k in ("mae_c", "trv_ch", "wrong_sign_fraction")})
-    return EnsembleRef(dirs, seeds, metrics, rejected, key=key)
+    return EnsembleRef(dirs, seeds, metrics, rejected, key=key, trained=trained)
 
 
 def env_source(

@@ -25,6 +25,9 @@ class EnsembleRef:
     rejected: list[dict[str, Any]] = field(default_factory=list)
     model_versions: list[str] = field(default_factory=list)
     key: str = ""
+    # the members fitted by this build (not taken from the cache): seed, seconds and metrics,
+    # for their MLflow runs
+    trained: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

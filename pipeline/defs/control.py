@@ -68,6 +68,8 @@ def pimodnn_ensemble(
         report=context.log.info,
     )
     ens = EnsembleRef(**{**ens.to_dict(), "model_versions": [pimodnn_model.version]})
+    if ens.trained:
+        _log_members(mlflow, ens, regime_windows.site, pimodnn_model.run_id)
     if not why:  # its consistency checks passed: this version is the production zone model
         from pipeline.deploy.registry import set_production
 
@@ -81,6 +83,29 @@ def pimodnn_ensemble(
             "rejected": dg.MetadataValue.json(ens.rejected),
         },
     )
+
+
+def _log_members(mlflow: MlflowResource, ens: EnsembleRef, site: str, member0_run: str) -> None:
+    """One parent run for the ensemble, a nested run per member fitted now (member 0 is the
+    registered model, whose own run is named in the parent's params)."""
+    from pipeline.tracking import run_spanning
+
+    client = mlflow.client()
+    total = sum(m["seconds"] for m in ens.trained)
+    with run_spanning(client, mlflow.experiment, f"pimodnn_ensemble-{site}", total):
+        client.log_params({"seeds": str(ens.seeds), "member0_run_id": member0_run, "key": ens.key})
+        client.log_dict({"rejected": ens.rejected}, "rejected.json")
+        for m in ens.trained:
+            name = f"pimodnn_ensemble-{site}-seed{m['seed']}"
+            with run_spanning(client, mlflow.experiment, name, m["seconds"], nested=True):
+                client.log_params({"seed": m["seed"]})
+                client.log_metrics(
+                    {
+                        k: float(m[k])
+                        for k in ("mae_c", "rmse_c", "trv_ch", "wrong_sign_fraction")
+                        if k in m
+                    }
+                )
 
 
 class AgentConfig(dg.Config):
@@ -115,8 +140,10 @@ def sac_config(config: AgentConfig) -> Any:
 
 
 def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: str) -> str:
+    from pipeline.tracking import run_spanning
+
     client = mlflow.client()
-    with client.start_run(run_name=f"sac_agent-{site}") as run:
+    with run_spanning(client, mlflow.experiment, f"sac_agent-{site}", ref.train_seconds) as run:
         client.log_params({f"sac.{k}": v for k, v in ref.config.items()})
         client.log_params({f"reward.{k}": v for k, v in ref.reward_weights.items()})
         client.log_params(
@@ -284,8 +311,22 @@ def controller_evaluation(
         f"{out['agent_violation_ch_per_day']:.3f} degC*h/day (baseline "
         f"{out['baseline_violation_ch_per_day']:.3f})"
     )
+    from pipeline.deploy.gate import closed_loop_gate
+    from pipeline.deploy.verdict import gate_table
+
+    gate = closed_loop_gate(out, out["comfort_limit_ch_per_day"], cfg.deploy.min_saving)
+    verdict = (
+        f"**closed-loop gate: {'pass' if gate.passed else 'FAIL'}**"
+        + (f" ({'; '.join(gate.why)})" if gate.why else "")
+        + "\n\n"
+        + gate_table([gate], out)
+    )
     metadata = {**{k: float(out[k]) for k in SCALARS}, "cached": cached}
-    return dg.Output(out, metadata=metadata | {"report": dg.MetadataValue.md(md)})
+    return dg.Output(
+        out,
+        metadata=metadata
+        | {"verdict": dg.MetadataValue.md(verdict), "report": dg.MetadataValue.md(md)},
+    )
 
 
 # electricity first: the headline saving is electric, against G36 with its economizer

@@ -78,27 +78,27 @@ def _card(
     }
 
 
-def _gates(
-    folder: Path,
-    cfg: Any,
-    report: dict[str, Any],
-    evaluation: dict[str, Any],
-    min_saving: float,
-    onnx_diff: float,
+def _model_gates(
+    cfg: Any, report: dict[str, Any], evaluation: dict[str, Any], min_saving: float
 ) -> list[Any]:
-    from pipeline.deploy.build import check_bundle
-    from pipeline.deploy.bundle import bundle_spec
+    """The gates decided before the bundle exists (so the model card can carry them)."""
     from pipeline.deploy.gate import closed_loop_gate, consistency_gate
 
-    now = dt.datetime(2025, 8, 1, 14, 0, tzinfo=dt.UTC)  # an occupied hour, for the shield test
-    si = {"zone_temp_c": 23.0, "outdoor_temp_c": 28.0, "solar_w_m2": 300.0, "occupancy": 3.0}
-    good = _good_observation(si, bundle_spec(cfg)["units"], now)
     limit = evaluation["comfort_limit_ch_per_day"]
     return [
         consistency_gate(report, cfg.model.mae_threshold_c),
         closed_loop_gate(evaluation, limit, min_saving),
-        check_bundle(folder, onnx_diff, good, now),
     ]
+
+
+def _bundle_gate(folder: Path, cfg: Any, onnx_diff: float) -> Any:
+    from pipeline.deploy.build import check_bundle
+    from pipeline.deploy.bundle import bundle_spec
+
+    now = dt.datetime(2025, 8, 1, 14, 0, tzinfo=dt.UTC)  # an occupied hour, for the shield test
+    si = {"zone_temp_c": 23.0, "outdoor_temp_c": 28.0, "solar_w_m2": 300.0, "occupancy": 3.0}
+    good = _good_observation(si, bundle_spec(cfg)["units"], now)
+    return check_bundle(folder, onnx_diff, good, now)
 
 
 def _install_current(folder: Path, site: str) -> Path:
@@ -109,16 +109,33 @@ def _install_current(folder: Path, site: str) -> Path:
 
 
 def _register(
-    mlflow: Any, current: Path, site: str, gates: list[Any], tags: dict[str, str]
+    mlflow: Any,
+    current: Path,
+    site: str,
+    gates: list[Any],
+    tags: dict[str, str],
+    evaluation: dict[str, Any],
 ) -> dict[str, Any]:
     from pipeline.deploy import registry
+    from pipeline.deploy.gate import decide
+    from pipeline.deploy.verdict import verdict_table
 
     client = mlflow.client()
     model_name = f"{site}-controller"
     with client.start_run(run_name=f"deployable_controller-{site}"):
         version = registry.register_controller(client, current, model_name, tags)
-    decision = registry.gate_version(client, model_name, version, gates)
+    registry_client = client.MlflowClient()
+    registry_client.update_registered_model(
+        model_name,
+        description=f"The controller bundle of site {site} (ONNX policy, shield, model card, "
+        "checksums) as a pyfunc: `candidate` on every version, `production` only through the "
+        "registry gate; each version's description is its verdict.",
+    )
+    registry_client.set_registered_model_tag(model_name, "site", site)
+    verdict = verdict_table(gates, decide(gates), evaluation)
+    decision = registry.gate_version(client, model_name, version, gates, description=verdict)
     return {
+        "verdict": verdict,
         "bundle": str(current),
         "model_name": model_name,
         "version": version,
@@ -167,6 +184,7 @@ def deployable_controller(
         md = {
             "cached": True,
             "version": out["version"],
+            **({"verdict": dg.MetadataValue.md(out["verdict"])} if "verdict" in out else {}),
             "bundle": dg.MetadataValue.path(str(current)),
         }
         return dg.Output(out, metadata=md)
@@ -179,15 +197,15 @@ def deployable_controller(
         controller_evaluation,
         context.run_id,
     )
+    from pipeline.deploy.verdict import verdict_rows
+
+    gates = _model_gates(cfg, consistency_report, controller_evaluation, min_saving)
+    card["gates"] = {
+        figure: f"{value} (bar {bar}: {result})" if bar != "—" else value
+        for figure, value, bar, result in verdict_rows(gates, controller_evaluation)
+    }
     made = make_bundle(SAC.load(sac_agent.path, device="cpu"), cfg, card, folder)
-    gates = _gates(
-        folder,
-        cfg,
-        consistency_report,
-        controller_evaluation,
-        min_saving,
-        made["onnx_max_abs_diff"],
-    )
+    gates.append(_bundle_gate(folder, cfg, made["onnx_max_abs_diff"]))
     current = _install_current(folder, name)
     tags = {
         "dagster_run_id": context.run_id,
@@ -196,7 +214,7 @@ def deployable_controller(
         "data_span_utc": str(card["data_span_utc"]),
         "agent_key": sac_agent.key,
     }
-    out = _register(mlflow, current, name, gates, tags)
+    out = _register(mlflow, current, name, gates, tags, controller_evaluation)
     done.write_text(json.dumps(out, indent=1, default=str))
     context.log.info(
         f"{out['model_name']} v{out['version']}: {out['decision']}; aliases {out['aliases']}"
@@ -208,6 +226,7 @@ def deployable_controller(
             "version": out["version"],
             "production": out["production"],
             "decision": out["decision"],
+            "verdict": dg.MetadataValue.md(out["verdict"]),
             "aliases": dg.MetadataValue.json(out["aliases"]),
             "gates": dg.MetadataValue.json(out["gates"]),
             "onnx_max_abs_diff": made["onnx_max_abs_diff"],

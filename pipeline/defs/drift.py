@@ -25,6 +25,9 @@ from pipeline.modnn.model_ref import ModelRef
 from pipeline.modnn.windows import RegimeWindows
 from pipeline.trends.clean_table import CleanTable
 
+# what the metadata says while no streak has suggested a boundary (an empty cell reads as a bug)
+NO_BOUNDARY = "none (no drift streak)"
+
 
 @dg.asset(
     group_name="deploy",
@@ -71,18 +74,26 @@ def model_residuals(
         f"{len(rep.daily)} days, last ratio {rep.last_ratio}, streak {rep.streak_days} "
         f"(needs {rep.days_required}), suggested boundary {rep.suggested_boundary}"
     )
+    from pipeline import plots
+    from pipeline.deploy.drift_view import residuals_png
+
+    png = residuals_png(rep)
     return dg.Output(
         rep.to_dict(),
         metadata={
             "site": cfg.site.name,
-            "val_mae_c": rep.val_mae_c,
+            "residuals": dg.MetadataValue.md(plots.markdown_image(png, "daily residuals")),
+            "val_mae_c": round(rep.val_mae_c, 3),
             "last_ratio": rep.last_ratio if rep.last_ratio is not None else -1.0,
             "streak_days": rep.streak_days,
+            "suggested_boundary": rep.suggested_boundary or NO_BOUNDARY,
+            "days_since_boundary": rep.days_since_boundary,
+            # the drift sensor reads these three (the site's [drift] settings)
             "days_required": rep.days_required,
             "threshold_ratio": rep.threshold_ratio,
-            "suggested_boundary": rep.suggested_boundary or "",
-            "days_since_boundary": rep.days_since_boundary,
             "min_regime_days": cfg.drift.min_regime_days,
+            "drift_rule": f"ratio > {rep.threshold_ratio:g} for {rep.days_required} day(s) in "
+            f"a row; a retrain once {cfg.drift.min_regime_days} clean days of the new regime exist",
             "model_version": rep.model_version,
             "daily": dg.MetadataValue.json(rep.daily[-60:]),
         },
@@ -124,6 +135,8 @@ def drift_tick(cursor: dict[str, Any], storage_id: int | None, md: dict[str, Any
         return DriftTick(cur, skip=f"no new residuals since materialisation {cur['storage_id']}")
     cur = cur | {"storage_id": storage_id}
     boundary = md.get("suggested_boundary") or None
+    if boundary == NO_BOUNDARY:
+        boundary = None
     if md["streak_days"] < md["days_required"] or boundary is None:
         return DriftTick(
             cur,

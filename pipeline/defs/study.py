@@ -43,11 +43,15 @@ def _grid(config: StudyConfig, cfg: Any) -> Any:
     )
 
 
-def _log_study(mlflow: MlflowResource, grid: Any, regime: str, site: str, report_dir: str) -> None:
+def _log_study(
+    mlflow: MlflowResource, grid: Any, regime: str, site: str, report_dir: str, seconds: float
+) -> None:
+    from pipeline.tracking import run_spanning
+
     params = {"train_days": grid.train_days, "seeds": grid.seeds, "val_days": grid.val_days}
     params |= {"variants": ",".join(grid.variants), "test_days": grid.test_days, "regime": regime}
     client = mlflow.client()
-    with client.start_run(run_name=f"prior_value_study-{site}"):
+    with run_spanning(client, mlflow.experiment, f"prior_value_study-{site}", seconds):
         client.log_params(params)
         client.log_artifacts(report_dir, artifact_path="prior_value_study")
 
@@ -106,5 +110,5 @@ def prior_value_study(
     out = result.as_dict() | {"regime": regime, "site": clean_15min.site}
     title = f"Value of prior knowledge — {clean_15min.site}, regime {regime}"
     rep = write_report(out, study_dir / "report", title)
-    _log_study(mlflow, grid, regime, clean_15min.site, rep["dir"])
+    _log_study(mlflow, grid, regime, clean_15min.site, rep["dir"], result.seconds)
     return dg.Output(out, metadata=_study_metadata(result, rep))

@@ -48,6 +48,27 @@ def set_production(mlflow: Any, name: str, version: str) -> str | None:
     return before
 
 
+def controller_signature() -> Any:
+    """The pyfunc's input (the bundle's roles in the site's units and the reading's time) and
+    output (the setpoints in SI, who decided and why)."""
+    from mlflow.models import ModelSignature
+    from mlflow.types import ColSpec, Schema
+
+    from pipeline.deploy.runtime import INPUT_ROLES
+
+    inputs = Schema([*(ColSpec("double", r) for r in INPUT_ROLES), ColSpec("string", "timestamp")])
+    outputs = Schema(
+        [
+            ColSpec("double", "supply_airflow_m3s"),
+            ColSpec("double", "outdoor_airflow_m3s"),
+            ColSpec("double", "supply_temp_c"),
+            ColSpec("string", "decided_by"),
+            ColSpec("string", "reasons"),
+        ]
+    )
+    return ModelSignature(inputs=inputs, outputs=outputs)
+
+
 def register_controller(mlflow: Any, bundle_dir: Path, name: str, tags: dict[str, str]) -> str:
     """Log the bundle as a pyfunc model from code in the active run; returns the version."""
     info = mlflow.pyfunc.log_model(
@@ -55,6 +76,7 @@ def register_controller(mlflow: Any, bundle_dir: Path, name: str, tags: dict[str
         python_model=str(Path(__file__).with_name("mlflow_controller.py")),
         artifacts={"bundle": str(bundle_dir)},
         registered_model_name=name,
+        signature=controller_signature(),
     )
     version = str(info.registered_model_version)
     client = _client(mlflow)
@@ -63,10 +85,15 @@ def register_controller(mlflow: Any, bundle_dir: Path, name: str, tags: dict[str
     return version
 
 
-def gate_version(mlflow: Any, name: str, version: str, results: list[Any]) -> Decision:
-    """Record the gate on the version, make it `candidate`, and `production` if it passed."""
+def gate_version(
+    mlflow: Any, name: str, version: str, results: list[Any], description: str = ""
+) -> Decision:
+    """Record the gate on the version (its tags; `description`, the verdict table, as the
+    version's description), make it `candidate`, and `production` if it passed."""
     decision = decide(results)
     set_candidate(mlflow, name, version, as_tags(results, decision))
+    if description:
+        _client(mlflow).update_model_version(name, version, description=description)
     if decision.production:
         set_production(mlflow, name, version)
     return decision
