@@ -167,3 +167,21 @@ def test_the_residuals_plot_shows_the_threshold_the_streak_and_the_boundary() ->
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
     empty = residuals_png(Residuals([], 0.2, 2.0, 3, 0, None, 0.0, None))
     assert empty[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_weekly_ticks_reach_monday_three_am_in_every_time_zone() -> None:
+    """The schedule ticks only from Sunday 13:00 to Monday 15:00 UTC: every IANA zone's
+    Monday 03:00 hour, in winter and in summer, falls on one of those ticks."""
+    from zoneinfo import ZoneInfo, available_timezones
+
+    from pipeline.defs.drift import WEEKLY_WINDOWS_UTC, weekly_cron
+
+    assert weekly_cron() == ["0 13-23 * * 0", "0 0-15 * * 1"]
+    windows = {(d, h) for d, hours in WEEKLY_WINDOWS_UTC for h in hours}
+    for monday in (dt.date(2026, 12, 14), dt.date(2026, 7, 13)):
+        for zone in available_timezones():
+            local = dt.datetime.combine(monday, dt.time(3, 0), ZoneInfo(zone))
+            utc = local.astimezone(dt.UTC)
+            tick = utc.replace(minute=0) + dt.timedelta(hours=1 if utc.minute else 0)
+            assert (tick.weekday(), tick.hour) in windows, (zone, utc)
+            assert weekly_due({zone: zone}, tick) == {zone: monday.isoformat()}, (zone, tick)

@@ -324,7 +324,7 @@ def test_the_verdict_table_shows_each_figure_its_bar_and_the_decision(mlflow) ->
     assert rows["electric saving vs G36 with its economizer"] == ("-12.0%", "≥ 5.0%", "**FAIL**")
     assert rows["comfort violation [°C·h/day], mean"] == ("0.031", "≤ 0.100", "pass")
     assert rows["electricity [kWh], agent / baseline"] == ("97.9 / 87.4", "—", "—")
-    assert rows["worst day [°C·h] (2025-08-08)"] == ("0.250", "—", "—")
+    assert rows["worst day (2025-08-08) [°C·h]"] == ("0.250", "—", "—")
     assert rows["days over the comfort limit"] == ("1 (2025-08-08)", "—", "—")
     assert rows["ONNX vs torch, max abs difference"] == ("2.0e-07", "< 1e-05", "pass")
     assert rows["zone model MAE [°C]"][2] == "pass"

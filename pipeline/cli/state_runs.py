@@ -63,7 +63,8 @@ def missing_selection(
             & dg.AssetSelection.assets(target).upstream()
         )
         sel = sel | between
-    return sel
+    # a multi-asset (raw_trends: raw_records, site_points) runs whole or not at all
+    return sel.required_multi_asset_neighbors()
 
 
 def materialize(target: str, run_config: dict[str, Any], site: str | None = None) -> dict[str, Any]:

@@ -288,15 +288,27 @@ def weekly_due(sites: dict[str, str], now_utc: dt.datetime) -> dict[str, str]:
     return due
 
 
+# The UTC hours in which Monday 03:xx falls somewhere on Earth (UTC+14 .. UTC-12): Sunday
+# 13:00 .. Monday 15:00 UTC. The schedule ticks hourly only there (as (Python weekday, hours));
+# the UI then shows those hours, not "Every hour".
+WEEKLY_WINDOWS_UTC = ((6, range(13, 24)), (0, range(0, 16)))
+
+
+def weekly_cron() -> list[str]:
+    cron_day = {6: 0, 0: 1}  # Python's Sunday and Monday in cron's numbering
+    return [f"0 {h.start}-{h.stop - 1} * * {cron_day[d]}" for d, h in WEEKLY_WINDOWS_UTC]
+
+
 @dg.schedule(
     name="weekly_retrain",
     job=retrain_job,
-    cron_schedule="0 * * * *",  # hourly in UTC; each site is due at its own Monday 03:00
+    cron_schedule=weekly_cron(),  # hourly in UTC, where some site may be at Monday 03:00
     execution_timezone="UTC",
     default_status=dg.DefaultScheduleStatus.RUNNING,
     description="Monday 03:00 in each site's time zone (checked hourly): retrain every site "
-    "weekly, whatever the residuals say. The cron is hourly in UTC because sites differ in time "
-    "zone; each hour's tick starts only the sites at their own Monday 03:00.",
+    "weekly, whatever the residuals say. Sites differ in time zone, so the schedule ticks every "
+    "hour from Sunday 13:00 to Monday 15:00 UTC (where Monday 03:00 falls in some zone); each "
+    "tick starts only the sites at their own Monday 03:00.",
 )
 def weekly_retrain(context: dg.ScheduleEvaluationContext) -> Any:
     resource = SiteResource()

@@ -87,7 +87,7 @@ def verdict_rows(
                         "—",
                     ),
                     (
-                        f"worst day [°C·h] ({ev.get('agent_worst_day', '')})",
+                        f"worst day ({ev.get('agent_worst_day', '')}) [°C·h]",
                         _num(_f(ev, "agent_worst_day_violation_ch"), ".3f"),
                         "—",
                         "—",
