@@ -229,7 +229,7 @@ def deployable_controller(
             "verdict": dg.MetadataValue.md(out["verdict"]),
             "aliases": dg.MetadataValue.json(out["aliases"]),
             "gates": dg.MetadataValue.json(out["gates"]),
-            "onnx_max_abs_diff": made["onnx_max_abs_diff"],
+            "onnx_max_abs_diff": float(f"{made['onnx_max_abs_diff']:.2g}"),
             "cached": False,
         },
     )

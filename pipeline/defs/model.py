@@ -330,7 +330,8 @@ def consistency_report(
     return dg.Output(
         data,
         metadata={
-            **{k: float(data[k]) for k in REPORT_METRICS},
+            # to what they mean: 0.1 mK of temperature, 0.01 % of a share (the JSON keeps all)
+            **{k: round(float(data[k]), 4) for k in REPORT_METRICS},
             "mae_by_lead_c": dg.MetadataValue.json(data["mae_by_lead_c"]),
             "n_test_windows": int(data["n_test_windows"]),
             "constrained": bool(data["constrained"]),
@@ -417,7 +418,7 @@ def mae_under_threshold(consistency_report: dict[str, Any]) -> dg.AssetCheckResu
     r = consistency_report
     return dg.AssetCheckResult(
         passed=bool(r["mae_c"] <= r["mae_threshold_c"]),
-        metadata={"mae_c": float(r["mae_c"]), "threshold_c": float(r["mae_threshold_c"])},
+        metadata={"mae_c": round(float(r["mae_c"]), 4), "threshold_c": float(r["mae_threshold_c"])},
     )
 
 
