@@ -7,10 +7,8 @@ installs both)."""
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -29,21 +27,10 @@ from tests.pg_server import (  # noqa: F401 - fixtures
     pg_instance,
     pg_server,
 )
+from tests.processes import stop_group
 
 CELERY_YAML = PROJECT_ROOT / "config" / "executors" / "celery.yaml"
 WORKER_READY_S = 90.0
-
-
-def _stop_group(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=10)
 
 
 @pytest.fixture
@@ -75,7 +62,7 @@ def redis_url(tmp_path: Path) -> Iterator[str]:
                 time.sleep(0.2)
         yield f"redis://127.0.0.1:{port}"
     finally:
-        _stop_group(proc)
+        stop_group(proc)
 
 
 def _wait_for_worker(log: Path, proc: subprocess.Popen[bytes]) -> None:
@@ -147,7 +134,7 @@ def test_two_step_job_runs_on_a_celery_worker(
         )
         assert result.success
     finally:
-        _stop_group(worker)
+        stop_group(worker)
     run_s = time.perf_counter() - t0 - ready_s
     server, db = pg_databases.server, pg_databases.dagster_db
     assert server.query(db, "select status from runs") == [("SUCCESS",)]

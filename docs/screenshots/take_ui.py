@@ -29,6 +29,12 @@ def main() -> int:
     }
     with browser.ui_servers(state, env, Path("/tmp")) as (dagster, mlflow):
         look(dagster, mlflow, out)
+        with browser.chromium() as page:  # the whole catalog: does any asset show "missing"?
+            page.open(f"{dagster}/assets")
+            text = page.wait_text("deployable_controller", seconds=90)
+            page.screenshot(out / "ui_catalog.png")
+            missing = [line for line in text.splitlines() if "missing" in line.lower()]
+            print(f"catalog: {len(missing)} line(s) saying missing: {missing}")
     print(f"screenshots in {out}")
     return 0
 
