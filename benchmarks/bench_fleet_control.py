@@ -82,7 +82,7 @@ def plot(sites: list[dict[str, Any]], runs: list[dict[str, Any]]) -> bytes:
         a.scatter([j + 0.27] * len(seeds), seeds, color="k", s=10, zorder=3)
     a.axhline(0, color="k", lw=0.6)
     a.set_xticks(x, [f"{s['site']}\n({s['climate']})" for s in sites], fontsize=7)
-    a.set_ylabel("electric saving vs G36 + economizer [%]")
+    a.set_ylabel("electric saving [%]\nvs G36 + economizer")
     a.legend(fontsize=7)
     return plots.png_bytes(fig)
 
@@ -93,7 +93,16 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--state", type=Path, default=ROOT / "state" / "bench_fleet_control")
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        metavar="PATH",
+        help="re-draw the table, plot and docs page from an earlier run's JSON (no runs)",
+    )
     args = ap.parse_args()
+    if args.from_json:
+        done = json.loads(args.from_json.read_text())
+        return report(done["sites"], done["runs"], done["seconds"], args, done.get("command"))
     if args.sites < 1 or args.seeds < 1:
         raise SystemExit("bench_fleet_control: --sites and --seeds must be at least 1")
     state = args.state.resolve()
@@ -134,6 +143,20 @@ def main() -> int:
     sites = [
         site_row(s.name, s.weather, [r for r in runs if r["site"] == s.name], limit) for s in specs
     ]
+    return report(sites, runs, round(time.perf_counter() - t0, 1), args, None)
+
+
+def report(
+    sites: list[dict[str, Any]],
+    runs: list[dict[str, Any]],
+    seconds: float,
+    args: argparse.Namespace,
+    command: str | None,
+) -> int:
+    """Print the site table; write the JSON, the plot and the docs page."""
+    from pipeline.site.config import ControlSettings
+
+    limit = ControlSettings().max_violation_ch_per_day
     lines = [
         "| site | climate | electric saving (seed mean) | spread | coil | cost | violation "
         "°C·h/day | baseline violation | rules alone | MPC | comfort rule |",
@@ -148,7 +171,8 @@ def main() -> int:
         ],
     ]
     print("\n".join(lines))
-    result = {"sites": sites, "runs": runs, "seconds": round(time.perf_counter() - t0, 1)}
+    command = command or " ".join(["bench_fleet_control.py", *sys.argv[1:]])
+    result = {"sites": sites, "runs": runs, "seconds": seconds, "command": command}
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
     # docs/benchmarks/ holds pages included into benchmarks.md (not built on their own), so the
@@ -156,10 +180,11 @@ def main() -> int:
     png = docs_page.PAGES.parent / "figures" / "bench_fleet_control.png"
     png.parent.mkdir(parents=True, exist_ok=True)
     png.write_bytes(plot(sites, runs))
+    n_sites, n_seeds = len(sites), max((s["seeds"] for s in sites), default=0)
     docs_page.write(
         "bench_fleet_control",
-        f"Fleet control: {args.sites} buildings x {args.seeds} agent seeds",
-        {"seconds": result["seconds"], "comfort_limit_ch_per_day": limit},
+        f"Fleet control: {n_sites} buildings x {n_seeds} agent seeds",
+        {"seconds": seconds, "comfort_limit_ch_per_day": limit, "run as": command},
         notes="\n".join(
             [
                 *lines,
