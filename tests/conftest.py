@@ -84,6 +84,8 @@ def ci_missing() -> list[str]:
     missing = []
     if shutil.which("redis-server") is None:
         missing.append("redis-server (Debian package redis-server)")
+    if shutil.which("chromium") is None:
+        missing.append("chromium for the browser test (Debian package chromium)")
     try:
         find_pg_bin()
     except PgUnavailable:

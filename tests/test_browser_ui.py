@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -117,6 +118,8 @@ def _wait_images(page: browser.Page, seconds: float = 30.0) -> int:
 
 @pytest.mark.slow
 def test_the_pages_an_operator_reads_tell_the_truth(tmp_path: Path) -> None:
+    if shutil.which("chromium") is None:  # under CI=true the conftest refuses to start instead
+        pytest.skip("chromium not installed (Debian package chromium; .ci/run installs it)")
     state = tmp_path / "state"
     home = state / "dagster_home"
     home.mkdir(parents=True)
