@@ -13,6 +13,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -74,6 +75,7 @@ def look(dagster: str, mlflow: str, shots: Path | None) -> dict[str, str]:
         assert page.click_text("[Show Markdown]") >= 1
         assert _wait_images(page) >= 1, "model_residuals: its plot did not render"
         if shots is not None:
+            time.sleep(1.5)  # the dialog fades in: photograph it opaque
             page.screenshot(shots / "ui_model_residuals_plot.png")
         # not "Every hour": the hours where Monday 03:00 falls in some zone
         visit("automation", f"{dagster}/automation", "weekly_retrain", "only on Monday")
@@ -106,8 +108,6 @@ def look(dagster: str, mlflow: str, shots: Path | None) -> dict[str, str]:
 
 
 def _wait_images(page: browser.Page, seconds: float = 30.0) -> int:
-    import time
-
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         if n := page.png_images():
