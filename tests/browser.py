@@ -131,6 +131,18 @@ class Page:
             or 0
         )
 
+    def scroll_to(self, text: str) -> bool:
+        """Scroll the innermost element whose text is `text` into view."""
+        t = json.dumps(text)
+        return bool(
+            self.js(
+                "(() => { const same = e => e.textContent.trim() === " + t + ";"
+                " const el = [...document.querySelectorAll('*')].find(e => same(e)"
+                " && ![...e.children].some(same));"
+                " if (el) { el.scrollIntoView({block: 'start'}); return true; } return false; })()"
+            )
+        )
+
     def png_images(self) -> int:
         """Inline PNG images on the page that have loaded with a size."""
         return int(

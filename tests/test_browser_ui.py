@@ -70,6 +70,15 @@ def look(dagster: str, mlflow: str, shots: Path | None) -> dict[str, str]:
             "closed-loop gate",
             "comfort violation [°C·h/day], mean",
         )
+        # the evaluation's report (behind its link): the daily electricity plot must render
+        assert page.scroll_to("verdict")
+        if shots is not None:
+            page.screenshot(shots / "ui_controller_evaluation_verdict.png")
+        assert page.click_text("[Show Markdown]") >= 1
+        assert _wait_images(page) >= 1, "controller_evaluation: its plot did not render"
+        if shots is not None:
+            time.sleep(1.5)  # the dialog fades in: photograph it opaque
+            page.screenshot(shots / "ui_controller_evaluation_plot.png")
         visit("model_residuals", asset.format("model_residuals"), "drift_rule", "[Show Markdown]")
         # a Markdown value with an image sits behind a link: open it, the plot must render
         assert page.click_text("[Show Markdown]") >= 1
