@@ -74,7 +74,7 @@ def look(dagster: str, mlflow: str, shots: Path | None) -> dict[str, str]:
         assert page.scroll_to("verdict")
         if shots is not None:
             page.screenshot(shots / "ui_controller_evaluation_verdict.png")
-        assert page.click_text("[Show Markdown]") >= 1
+        page.click_text("[Show Markdown]")  # a large report is behind a link, a small one inline
         assert _wait_images(page) >= 1, "controller_evaluation: its plot did not render"
         if shots is not None:
             time.sleep(1.5)  # the dialog fades in: photograph it opaque
