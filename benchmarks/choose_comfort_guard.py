@@ -4,9 +4,10 @@ and validation spans, once per guard band, beside Guideline 36 with its economiz
 alone on the same days.
 
     .venv/bin/python benchmarks/choose_comfort_guard.py [--site sites/virtual_office.toml]
-        [--bands 0,0.1,0.2,0.3,0.4] [--json PATH]
+        [--bands 0,0.1,0.2,0.3,0.4] [--json PATH] [--no-page]
 
-Run after `make demo` (it reads the demo's state: the clean table, the spans and the agent).
+Run after `make demo` (it reads the demo's state: the clean table, the spans and the agent;
+THERMOPILOT_STATE picks another state, e.g. bench_fleet_control's with a fleet site file).
 The choice: the largest electric saving at the comfort rule; among bands within 0.5 % of it,
 the widest (the guard is there for the days validation did not see).
 """
@@ -29,6 +30,7 @@ from pipeline import paths  # noqa: E402
 from pipeline.control.closed_loop import baselines, kpis, run_on_site  # noqa: E402
 from pipeline.control.evaluation import plan_for  # noqa: E402
 from pipeline.defs.io_manager import decode  # noqa: E402
+from pipeline.defs.virtual_site import fleet_spec  # noqa: E402
 from pipeline.hvac.policy_controller import PolicyController  # noqa: E402
 from pipeline.hvac.prior_policy import prior_action  # noqa: E402
 from pipeline.site.config import load_site  # noqa: E402
@@ -47,6 +49,7 @@ def main() -> int:
     ap.add_argument("--site", default="sites/virtual_office.toml")
     ap.add_argument("--bands", default="0,0.1,0.2,0.3,0.4")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--no-page", action="store_true", help="do not rewrite the docs page")
     args = ap.parse_args()
     from pipeline.control.build import load_policy
 
@@ -58,6 +61,15 @@ def main() -> int:
     start = first.date() + dt.timedelta(days=int((first.hour, first.minute) != (0, 0)))
     stop = rw.spans.val.stop_ts.tz_convert(tz).date()  # the first test day: not included
     plan = replace(plan_for(rw, site, 1, "dulles"), start=start, days=(stop - start).days)
+    fleet = fleet_spec(Path(args.site).resolve(), name)
+    if fleet is not None:  # a fleet building: its climate, geometry and gains, as evaluated
+        plan = replace(
+            plan,
+            weather=fleet.weather,
+            building=fleet.building,
+            gains=fleet.gains_config(plan.regime_change),
+            gains_seed=fleet.seed,
+        )
     print(f"{plan.days} train and validation days {plan.dates[0]} .. {plan.dates[-1]}", flush=True)
     limit = site.control.max_violation_ch_per_day
     rows: dict[str, dict] = {}
@@ -118,6 +130,8 @@ def main() -> int:
     }
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
+    if args.no_page:
+        return 0
     docs_page.write(
         "choose_comfort_guard",
         "The comfort guard's band, chosen on the train and validation days",
