@@ -134,10 +134,9 @@ def test_the_pages_an_operator_reads_tell_the_truth(tmp_path: Path) -> None:
     home.mkdir(parents=True)
     (home / "dagster.yaml").write_text((PROJECT_ROOT / "config" / "dagster.yaml").read_text())
     site = tmp_path / "virtual_office.toml"  # the demo's site, with gates a small run passes
-    site.write_text(
-        (PROJECT_ROOT / "sites" / "virtual_office.toml").read_text()
-        + "\n[model]\nmae_threshold_c = 5.0\n\n[control]\nmax_violation_ch_per_day = 1000.0\n"
-    )
+    text = (PROJECT_ROOT / "sites" / "virtual_office.toml").read_text()
+    text = text.replace("[control]\n", "[control]\nmax_violation_ch_per_day = 1000.0\n", 1)
+    site.write_text(text + "\n[model]\nmae_threshold_c = 5.0\n")
     env = {
         k: v for k, v in os.environ.items() if not k.startswith(("THERMOPILOT_", "DAGSTER_"))
     } | {

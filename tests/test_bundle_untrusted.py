@@ -90,9 +90,10 @@ def test_bad_content_refuses_to_load_in_one_line(bundle, tmp_path, key, value, n
 
 def test_a_bundle_without_the_guard_key_loads_with_the_guard_off(bundle, tmp_path) -> None:
     """Bundles made before the comfort guard carry no `comfort_guard_k`: 0, the guard off."""
-    from pipeline.site.config import ControlSettings
+    from pipeline.site.config import load_site
+    from tests.control_fixtures import SITE_FILE
 
-    assert load_controller(bundle).guard_band_k == ControlSettings().comfort_guard_k > 0
+    assert load_controller(bundle).guard_band_k == load_site(SITE_FILE).control.comfort_guard_k > 0
     older = load_controller(_copy(bundle, tmp_path, _set("comfort_guard_k", KeyError)))
     assert older.guard_band_k == 0.0
 

@@ -131,7 +131,8 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
 def _lenient_site(tmp: Path) -> Path:
     """The virtual site with gates a test-sized model and agent can pass, so every asset runs."""
     text = (PROJECT_ROOT / "sites" / "virtual_office.toml").read_text()
-    text += "\n[model]\nmae_threshold_c = 5.0\n\n[control]\nmax_violation_ch_per_day = 1000.0\n"
+    text = text.replace("[control]\n", "[control]\nmax_violation_ch_per_day = 1000.0\n", 1)
+    text += "\n[model]\nmae_threshold_c = 5.0\n"
     path = tmp / "virtual_office_lenient.toml"
     path.write_text(text)
     return path

@@ -306,12 +306,13 @@ class ControlSettings(_Strict):
 
     max_violation_ch_per_day: float = Field(default=0.10, ge=0)
     """the agent's comfort bar on the held-out days [°C·h/day] (the baseline's, if higher)"""
-    comfort_guard_k: float = Field(default=0.1, ge=0, le=2.0, allow_inf_nan=False)
+    comfort_guard_k: float = Field(default=0.0, ge=0, le=2.0, allow_inf_nan=False)
     """the comfort guard's band [K]: within this much of a comfort bound in force, the zone
-    gets at least the conditioning of the rules the agent was pulled towards (0: off). It
-    runs in the closed-loop evaluation and in the bundle alike (`hvac/comfort_guard.py`);
-    the default was chosen on the virtual office's train and validation days
-    (`benchmarks/choose_comfort_guard.py`)"""
+    gets at least the conditioning of the rules the agent was pulled towards (0, the default:
+    off). It runs in the closed-loop evaluation and in the bundle alike
+    (`hvac/comfort_guard.py`). Choose it on the site's own train and validation days
+    (`benchmarks/choose_comfort_guard.py`): it chose 0.1 for the virtual office, and on the
+    fleet's Tampa building it raised the violation, so it is off unless a site sets it"""
 
 
 class DeploySettings(_Strict):
