@@ -15,7 +15,6 @@ the widest (the guard is there for the days validation did not see).
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import sys
 import time
@@ -27,8 +26,14 @@ import docs_page
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline import paths  # noqa: E402
-from pipeline.control.closed_loop import baselines, kpis, run_on_site  # noqa: E402
-from pipeline.control.evaluation import plan_for  # noqa: E402
+from pipeline.control.closed_loop import (  # noqa: E402
+    baselines,
+    first_local_midnight,
+    first_test_day,
+    kpis,
+    run_on_site,
+)
+from pipeline.control.evaluation import fleet_plan, plan_for  # noqa: E402
 from pipeline.defs.io_manager import decode  # noqa: E402
 from pipeline.defs.virtual_site import fleet_spec  # noqa: E402
 from pipeline.hvac.policy_controller import PolicyController  # noqa: E402
@@ -57,19 +62,11 @@ def main() -> int:
     name = site.site.name
     rw, agent = handoff("regime_windows", name), handoff("sac_agent", name)
     tz = site.site.timezone
-    first = rw.spans.train.start_ts.tz_convert(tz)
-    start = first.date() + dt.timedelta(days=int((first.hour, first.minute) != (0, 0)))
-    stop = rw.spans.val.stop_ts.tz_convert(tz).date()  # the first test day: not included
+    start = first_local_midnight(rw.spans.train.start_ts, tz)
+    stop = first_test_day(rw.spans, tz)  # not included
     plan = replace(plan_for(rw, site, 1, "dulles"), start=start, days=(stop - start).days)
-    fleet = fleet_spec(Path(args.site).resolve(), name)
-    if fleet is not None:  # a fleet building: its climate, geometry and gains, as evaluated
-        plan = replace(
-            plan,
-            weather=fleet.weather,
-            building=fleet.building,
-            gains=fleet.gains_config(plan.regime_change),
-            gains_seed=fleet.seed,
-        )
+    # a fleet building: its climate, geometry and gains, as its evaluation runs them
+    plan = fleet_plan(plan, fleet_spec(Path(args.site).resolve(), name))
     print(f"{plan.days} train and validation days {plan.dates[0]} .. {plan.dates[-1]}", flush=True)
     limit = site.control.max_violation_ch_per_day
     rows: dict[str, dict] = {}

@@ -79,11 +79,16 @@ class EvaluationPlan:
         return [(self.start + dt.timedelta(days=i)).isoformat() for i in range(self.days)]
 
 
-def first_test_day(spans: Spans, tz: str) -> dt.date:
-    """The first local midnight at or after the start of the test span."""
-    local = spans.test.start_ts.tz_convert(tz)
+def first_local_midnight(ts: pd.Timestamp, tz: str) -> dt.date:
+    """The first local midnight at or after `ts`."""
+    local = ts.tz_convert(tz)
     day = local.date()
     return day if (local.hour, local.minute) == (0, 0) else day + dt.timedelta(days=1)
+
+
+def first_test_day(spans: Spans, tz: str) -> dt.date:
+    """The first local midnight at or after the start of the test span."""
+    return first_local_midnight(spans.test.start_ts, tz)
 
 
 def baselines(site: SiteConfig) -> dict[str, Controller]:

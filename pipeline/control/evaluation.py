@@ -42,6 +42,20 @@ def plan_for(rw: RegimeWindows, site: SiteConfig, days: int, weather: str) -> Ev
     )
 
 
+def fleet_plan(plan: EvaluationPlan, fleet_site: Any) -> EvaluationPlan:
+    """`plan` in a fleet building (a virtual_site.fleet.FleetSite): its climate, geometry and
+    gains; unchanged for None (the reference office)."""
+    if fleet_site is None:
+        return plan
+    return replace(
+        plan,
+        weather=fleet_site.weather,
+        building=fleet_site.building,
+        gains=fleet_site.gains_config(plan.regime_change),
+        gains_seed=fleet_site.seed,
+    )
+
+
 def training_range(clean: pd.DataFrame, rw: RegimeWindows) -> tuple[float, float]:
     """Outdoor temperatures the agent's episodes saw (train and validation spans)."""
     rows = clean.iloc[rw.spans.train.start : rw.spans.val.stop]["outdoor_temp_c"]
@@ -66,17 +80,8 @@ def evaluate_state(
     from pipeline.control.refs import config_key
     from pipeline.modnn.io import load_bundle
 
-    plan = plan_for(rw, site, days, weather)
-    fleet_key: list[Any] = []
-    if fleet_site is not None:
-        plan = replace(
-            plan,
-            weather=fleet_site.weather,
-            building=fleet_site.building,
-            gains=fleet_site.gains_config(plan.regime_change),
-            gains_seed=fleet_site.seed,
-        )
-        fleet_key = [fleet_site.to_json()]
+    plan = fleet_plan(plan_for(rw, site, days, weather), fleet_site)
+    fleet_key: list[Any] = [fleet_site.to_json()] if fleet_site is not None else []
     key = config_key(
         agent.key, ensemble.key, plan.start, days, weather, site.control.model_dump(), *fleet_key
     )
