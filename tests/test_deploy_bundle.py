@@ -461,7 +461,9 @@ def test_the_registered_pyfunc_has_its_signature_and_decides_like_act(
     exp = mlflow.get_experiment_by_name("thermopilot")
     assert all(exp.tags.get(k) == v for k, v in EXPERIMENT_KIND.items())
     with mlflow.start_run():
-        version = registry.register_controller(mlflow, bundle_dir, "sig-site-controller", {})
+        version = registry.register_controller(
+            mlflow, bundle_dir, "sig-site-controller", {}, site="sig-site"
+        )
     uri = f"models:/sig-site-controller/{version}"
     info = mlflow.models.get_model_info(uri)
     assert info.signature.inputs.input_names() == [

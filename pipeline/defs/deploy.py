@@ -123,15 +123,7 @@ def _register(
     client = mlflow.client()
     model_name = f"{site}-controller"
     with client.start_run(run_name=f"deployable_controller-{site}"):
-        version = registry.register_controller(client, current, model_name, tags)
-    registry_client = client.MlflowClient()
-    registry_client.update_registered_model(
-        model_name,
-        description=f"The controller bundle of site {site} (ONNX policy, shield, model card, "
-        "checksums) as a pyfunc: `candidate` on every version, `production` only through the "
-        "registry gate; each version's description is its verdict.",
-    )
-    registry_client.set_registered_model_tag(model_name, "site", site)
+        version = registry.register_controller(client, current, model_name, tags, site)
     verdict = verdict_table(gates, decide(gates), evaluation)
     decision = registry.gate_version(client, model_name, version, gates, description=verdict)
     return {

@@ -69,8 +69,11 @@ def controller_signature() -> Any:
     return ModelSignature(inputs=inputs, outputs=outputs)
 
 
-def register_controller(mlflow: Any, bundle_dir: Path, name: str, tags: dict[str, str]) -> str:
-    """Log the bundle as a pyfunc model from code in the active run; returns the version."""
+def register_controller(
+    mlflow: Any, bundle_dir: Path, name: str, tags: dict[str, str], site: str = ""
+) -> str:
+    """Log the bundle as a pyfunc model from code in the active run; returns the version. The
+    registered model gets its description (and `site`'s tag)."""
     info = mlflow.pyfunc.log_model(
         name="controller",
         python_model=str(Path(__file__).with_name("mlflow_controller.py")),
@@ -80,6 +83,15 @@ def register_controller(mlflow: Any, bundle_dir: Path, name: str, tags: dict[str
     )
     version = str(info.registered_model_version)
     client = _client(mlflow)
+    client.update_registered_model(
+        name,
+        description=f"The controller bundle{f' of site {site}' if site else ''} (ONNX policy, "
+        "shield, model card, checksums) as a pyfunc: `candidate` on every version, "
+        "`production` only through the registry gate; each version's description is its "
+        "verdict.",
+    )
+    if site:
+        client.set_registered_model_tag(name, "site", site)
     for k, v in tags.items():
         client.set_model_version_tag(name, version, k, str(v)[:5000])
     return version
