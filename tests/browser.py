@@ -153,6 +153,15 @@ class Page:
             or 0
         )
 
+    def wait_images(self, seconds: float = 30.0) -> int:
+        """Inline PNG images on the page once there is one (bounded); 0 if none came."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if n := self.png_images():
+                return n
+            time.sleep(0.5)
+        return 0
+
     def screenshot(self, path: Path) -> Path:
         shot = self.call("Page.captureScreenshot", format="png")
         path.parent.mkdir(parents=True, exist_ok=True)

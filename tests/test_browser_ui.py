@@ -75,14 +75,14 @@ def look(dagster: str, mlflow: str, shots: Path | None) -> dict[str, str]:
         if shots is not None:
             page.screenshot(shots / "ui_controller_evaluation_verdict.png")
         page.click_text("[Show Markdown]")  # a large report is behind a link, a small one inline
-        assert _wait_images(page) >= 1, "controller_evaluation: its plot did not render"
+        assert page.wait_images() >= 1, "controller_evaluation: its plot did not render"
         if shots is not None:
             time.sleep(1.5)  # the dialog fades in: photograph it opaque
             page.screenshot(shots / "ui_controller_evaluation_plot.png")
         visit("model_residuals", asset.format("model_residuals"), "drift_rule", "[Show Markdown]")
         # a Markdown value with an image sits behind a link: open it, the plot must render
         assert page.click_text("[Show Markdown]") >= 1
-        assert _wait_images(page) >= 1, "model_residuals: its plot did not render"
+        assert page.wait_images() >= 1, "model_residuals: its plot did not render"
         if shots is not None:
             time.sleep(1.5)  # the dialog fades in: photograph it opaque
             page.screenshot(shots / "ui_model_residuals_plot.png")
@@ -114,15 +114,6 @@ def look(dagster: str, mlflow: str, shots: Path | None) -> dict[str, str]:
         if shots is not None:
             page.screenshot(shots / "ui_mlflow_controller_schema.png")
     return seen
-
-
-def _wait_images(page: browser.Page, seconds: float = 30.0) -> int:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if n := page.png_images():
-            return n
-        time.sleep(0.5)
-    return 0
 
 
 @pytest.mark.slow
