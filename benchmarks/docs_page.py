@@ -65,3 +65,15 @@ def write(name: str, title: str, results: dict[str, Any], notes: str = "") -> Pa
     path.write_text("\n".join(lines))
     print(f"docs page: {path}")
     return path
+
+
+def write_markdown(name: str, title: str, body: str) -> Path:
+    """Write `docs/benchmarks/<name>.md`: the benchmark's own Markdown (a table it printed)
+    under the date, machine and command."""
+    PAGES.mkdir(parents=True, exist_ok=True)
+    command = " ".join([Path(sys.argv[0]).as_posix().split("/")[-1], *sys.argv[1:]])
+    head = f"### {title}\n\n`benchmarks/{command}` on {dt.date.today().isoformat()}; {machine()}.\n"
+    path = PAGES / f"{name}.md"
+    path.write_text(f"{head}\n{body}\n")
+    print(f"docs page: {path}")
+    return path

@@ -27,6 +27,7 @@ def defs() -> dg.Definitions:
             *sql_assets.sql_model_assets(),
             ingest.clean_15min,
             model.regime_windows,
+            model.pimodnn_tuning,
             model.pimodnn_model,
             model.consistency_report,
             model.model_guideline,

@@ -26,6 +26,7 @@ SITE = "virtual-office"
 RUN_CONFIG = {
     "virtual_site_trends": {"config": {"days": 16, "start": "2025-06-24"}},
     "regime_windows": {"config": {"train_days": 5, "val_days": 2, "test_days": 2}},
+    "pimodnn_tuning": {"config": {"trials": 2, "epochs": 3}},
     "pimodnn_model": {"config": {"epochs": 3}},
     **{
         k: PROFILES["smoke"][k]

@@ -39,6 +39,8 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
         "ops": {
             "virtual_site_trends": {"config": {"days": 12, "start": "2025-06-24"}},
             "regime_windows": {"config": {"train_days": 3, "val_days": 1, "test_days": 1}},
+            # two trials of three epochs: the study runs for real, its best feeds the model
+            "pimodnn_tuning": {"config": {"trials": 2, "epochs": 3}},
             "pimodnn_model": {"config": {"epochs": 3}},
             **SMALL_CONTROL,
             "prior_value_study": {
@@ -63,8 +65,11 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
         for m in result.get_asset_materialization_events()
     }
     expected = {"virtual_site_trends", "raw_trends", "clean_15min", "regime_windows"}
-    expected |= {"pimodnn_model", "consistency_report", "prior_value_study"}
+    expected |= {"pimodnn_tuning", "pimodnn_model", "consistency_report", "prior_value_study"}
     assert expected <= set(mats)
+    tuned = mats["pimodnn_tuning"]  # a real two-trial study whose best settings the model took
+    assert tuned["tuned"].value is True and tuned["n_complete"].value + tuned["n_pruned"].value == 2
+    assert tuned["max_trv_ch"].value == 0.0 and "data:image/png;base64," in tuned["plots"].value
     study = mats["prior_value_study"]
     assert study["runs"].value == 6 and study["constrained_runs_max_trv_ch"].value == 0.0
     assert "RI on" not in study["rule_importance"].value  # a table, the plots are in the report
@@ -92,6 +97,15 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
     run = client.get_run(registered["run_id"])
     assert len(client.get_metric_history(run.info.run_id, "val_loss")) == 3
     assert run.data.metrics["trv_ch"] == 0.0
+    best = tuned["best_params"].value
+    assert registered["tuning"]["params"] == best and registered["tuning"]["study"]
+    for k, v in best.items():  # the fitted settings are the study's best
+        assert run.data.params[k] == str(v), k
+    artifacts = {a.path for a in client.list_artifacts(run.info.run_id, "tuning")}
+    assert "tuning/optimization_history.png" in artifacts and "tuning/study.json" in artifacts
+    assert "chosen on validation by study" in (
+        isolated_state / "models" / SITE / "report" / "report.md"
+    ).read_text()
     version = client.get_model_version("virtual-office-pimodnn", registered["version"])
     assert version.tags["variant"] == "pimodnn"
     loaded = mlflow.pyfunc.load_model(f"models:/virtual-office-pimodnn/{registered['version']}")
@@ -151,6 +165,7 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
         "ops": {
             "virtual_site_trends": {"config": {"days": 16, "start": "2025-06-24"}},
             "regime_windows": {"config": {"train_days": 5, "val_days": 2, "test_days": 2}},
+            "pimodnn_tuning": {"config": {"trials": 2, "epochs": 3}},
             "pimodnn_model": {"config": {"epochs": 3}},
             **SMALL_CONTROL,
         }
@@ -177,7 +192,13 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
                 if "cached" in m.materialization.metadata
             }
 
-        cached = ("pimodnn_model", "sac_agent", "controller_evaluation", "deployable_controller")
+        cached = (
+            "pimodnn_tuning",
+            "pimodnn_model",
+            "sac_agent",
+            "controller_evaluation",
+            "deployable_controller",
+        )
         first = run(run_config)
         assert {k: first[k] for k in cached} == dict.fromkeys(cached, False)
         # the same inputs again: the fit, the agent, the evaluation and the bundle are re-used
@@ -186,6 +207,7 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
         seed = {"config": {**run_config["ops"]["sac_agent"]["config"], "seed": 7}}
         changed = run({"ops": {**run_config["ops"], "sac_agent": seed}})
         assert {k: changed[k] for k in cached} == {
+            "pimodnn_tuning": True,  # the study is re-used: the rows it reads did not change
             "pimodnn_model": True,
             "sac_agent": False,
             "controller_evaluation": False,

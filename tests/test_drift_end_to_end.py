@@ -47,6 +47,7 @@ ASSETS = [
     *sql_assets.sql_model_assets(),
     ingest_defs.clean_15min,
     model_defs.regime_windows,
+    model_defs.pimodnn_tuning,
     model_defs.pimodnn_model,
     drift_defs.model_residuals,
 ]
@@ -84,6 +85,7 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
     first = {
         "ops": {
             "regime_windows": {"config": {"train_days": 18, "val_days": 4, "test_days": 4}},
+            "pimodnn_tuning": {"config": {"trials": 0}},  # the drift, not the tuning, is tested
             "pimodnn_model": {"config": {"epochs": 40, "patience": 6}},
         }
     }
@@ -97,7 +99,7 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
 
         # July arrives: heat lamps replace people; the old model's residuals grow
         shutil.copy(july, landing / july.name)
-        keep = ("regime_windows", "pimodnn_model")
+        keep = ("regime_windows", "pimodnn_tuning", "pimodnn_model")
         ingest_only = [k for a in ASSETS for k in a.keys if k.path[-1] not in keep]
         assert _materialize(instance, resources, selection=ingest_only).success
         tick = drift_defs.residual_drift_sensor(
@@ -119,8 +121,10 @@ def test_drift_sensor_finds_the_undeclared_regime_change(
         # the retrain run the sensor asked for: the boundary is recorded, the model relearns
         run_config = request.run_config
         run_config["ops"]["pimodnn_model"] = {"config": {"epochs": 40, "patience": 6}}
+        run_config["ops"]["pimodnn_tuning"] = {"config": {"trials": 0}}
         retrain = [
             dg.AssetKey("regime_windows"),
+            dg.AssetKey("pimodnn_tuning"),
             dg.AssetKey("pimodnn_model"),
             dg.AssetKey("model_residuals"),
         ]

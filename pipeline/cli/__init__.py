@@ -22,6 +22,7 @@ COMMANDS = (
     "ingest",
     "site",
     "fit",
+    "tune",
     "study",
     "train_agent",
     "evaluate_controller",

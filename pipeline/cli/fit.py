@@ -57,6 +57,11 @@ def add_parser(subparsers: Any) -> None:
         "--save", type=Path, metavar="DIR", help="save the fitted model (state_dict + JSON)"
     )
     p.add_argument("--quiet", action="store_true", help="no per-epoch progress lines")
+    p.add_argument(
+        "--tuned",
+        action="store_true",
+        help="use the settings `thermopilot tune` chose on these data and days ([model.fit] wins)",
+    )
     p.set_defaults(func=run_fit)
 
 
@@ -137,10 +142,49 @@ def _summary_line(out: dict[str, Any]) -> str:
     )
 
 
+def _tuned(args: argparse.Namespace, site: Any, clean: Any, spans: Any, cfg: Any) -> Any:
+    """(settings, tuning record): the stored best of `thermopilot tune` on the same problem."""
+    from pipeline.modnn import tuning
+
+    fit_table = _site_model_changes(site, args.site)
+    space = tuning.search_space(cfg, sorted(fit_table))
+    key = tuning.problem_key(clean, spans, cfg, space, site.model.load_levels_kw)
+    result = tuning.stored(tuning.tuning_dir(site.site.name), key)
+    if result is None:
+        raise UsageError(
+            f"{args.site}: no tuned settings for {cfg.variant} on these data and days (problem "
+            f"{key}): run `thermopilot tune` with the same --site, --data, --*-days, --epochs "
+            "and --patience first"
+        )
+    record = tuning_record(result)
+    print(
+        f"tuned settings of study {result['study']} (validation MAE "
+        f"{result['best_value_c']:.3f} C): {record['params']}",
+        file=sys.stderr,
+    )
+    return tuning.tuned_config(cfg, result, fit_table), record
+
+
+def tuning_record(result: dict[str, Any]) -> dict[str, Any]:
+    """What a fit records of the study its settings came from (provenance, MLflow, report)."""
+    return {
+        "study": result["study"],
+        "key": result["key"],
+        "storage": result.get("storage"),
+        "params": result["best_params"],
+        "best_value_c": result["best_value_c"],
+        "n_trials": result["n_trials"],
+        "seconds": result["seconds"],
+    }
+
+
 def run_fit(args: argparse.Namespace) -> int:
     site, clean = _load_inputs(args)
     cfg = _model_config(args, site)
     spans = _split(args, clean)
+    record = None
+    if args.tuned:
+        cfg, record = _tuned(args, site, clean, spans, cfg)
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     seeds = args.seeds or (cfg.seed,)
@@ -156,17 +200,21 @@ def run_fit(args: argparse.Namespace) -> int:
         out = (
             _fit_seeds(args, site, clean, spans, cfg)
             if args.seeds
-            else _fit_one(args, site, clean, spans, cfg)
+            else _fit_one(args, site, clean, spans, cfg, record)
         )
     except FitFailed as e:  # exit 2 naming the cause; no model was saved or registered
         raise UsageError(f"{args.site or 'fit'}: {e}") from e
+    if record is not None:
+        out["tuning"] = record
+        for run in out.get("runs", [out]):
+            run["provenance"]["tuning"] = record
     if args.json:
         write_json(args.json, out)
     return 0
 
 
 def _fit_one(
-    args: argparse.Namespace, site: Any, clean: Any, spans: Any, cfg: Any
+    args: argparse.Namespace, site: Any, clean: Any, spans: Any, cfg: Any, record: Any = None
 ) -> dict[str, Any]:
     # Heavy imports only once the arguments are known to be usable.
     from pipeline.consistency.report import build_report
@@ -179,7 +227,10 @@ def _fit_one(
 
     out, result, ev = fit_and_score(clean, spans, cfg, site.model.load_levels_kw, progress)
     if args.report:
-        report, md, _ = build_report(ev, args.report, result.summary(), site.model.mae_threshold_c)
+        extra = None if record is None else {"tuning": record}
+        report, md, _ = build_report(
+            ev, args.report, result.summary(), site.model.mae_threshold_c, extra=extra
+        )
         out = {**report, "seed": out["seed"], "provenance": out["provenance"]}
         print(f"report: {md}", file=sys.stderr)
     if args.save:

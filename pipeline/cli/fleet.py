@@ -34,6 +34,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {
         "virtual_site_trends": {"config": {"days": 75, "start": "2025-05-20"}},
         "regime_windows": {"config": {"train_days": 20, "val_days": 5, "test_days": 7}},
+        "pimodnn_tuning": {"config": {"trials": 6}},
         # two runs share the two cores: one torch thread each (two each thrash)
         "sac_agent": {"config": {"timesteps": 120_000, "threads": 1}},
         "controller_evaluation": {"config": {"days": 7}},
@@ -43,6 +44,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "smoke": {
         "virtual_site_trends": {"config": {"days": 16, "start": "2025-06-24"}},
         "regime_windows": {"config": {"train_days": 5, "val_days": 2, "test_days": 2}},
+        "pimodnn_tuning": {"config": {"trials": 2, "epochs": 3}},
         "pimodnn_model": {"config": {"epochs": 3}},
         "pimodnn_ensemble": {"config": {"members": 2}},
         "sac_agent": {

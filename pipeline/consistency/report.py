@@ -118,6 +118,20 @@ def _plots(ev: Evaluation, out: Path) -> dict[str, Path]:
     return paths
 
 
+def tuning_lines(tuning: dict[str, Any] | None) -> list[str]:
+    """The report's line on where the settings came from (`thermopilot tune`), if tuned."""
+    if not tuning:
+        return ["- settings: the model's defaults and the site file's [model.fit] (not tuned)"]
+    params = ", ".join(
+        f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+        for k, v in sorted(tuning["params"].items())
+    )
+    return [
+        f"- settings chosen on validation by study `{tuning['study']}` ({tuning['n_trials']} "
+        f"trials, validation MAE {tuning['best_value_c']:.3f} °C): {params}"
+    ]
+
+
 def build_report(
     evaluation: Evaluation,
     out_dir: str | Path,
@@ -150,6 +164,7 @@ def build_report(
         + "by level pair: "
         + ", ".join(f"{k} kW: {v:.3g}" for k, v in data["trv_by_pair_ch"].items()),
         f"- wrong-sign share of ∂T[t]/∂u[s], s ≤ t: {data['wrong_sign_fraction']:.4%}",
+        *tuning_lines(data.get("tuning")),
         "",
         *[f"![{name}]({p.name})" for name, p in pngs.items()],
         "",

@@ -7,6 +7,7 @@ table reference, the spans, the model reference and the report, so a re-run of o
 exactly what its upstream materialised. Checks take the report's value.
 """
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -22,6 +23,7 @@ from pipeline.defs.partitions import HEAVY_OP, SITES, WAREHOUSE_OP
 from pipeline.defs.resources import MlflowResource, WarehouseResource
 from pipeline.defs.site_resource import SiteResource
 from pipeline.modnn.model_ref import ModelRef
+from pipeline.modnn.tuning_ref import TuningRef
 from pipeline.modnn.windows import RegimeWindows
 from pipeline.trends.clean_table import CleanTable
 
@@ -136,6 +138,161 @@ def regime_windows(
     )
 
 
+class ModelTuningConfig(dg.Config):
+    """The study's budget; None: the site file's `[model.tune]` (its defaults: 24 trials,
+    900 s, one worker)."""
+
+    trials: int | None = None
+    timeout_s: float | None = None
+    workers: int | None = None
+    finalists: int | None = None
+    variant: str = "pimodnn"
+    # None: the site file's [model.fit], else the model's defaults (200 epochs, patience 10)
+    epochs: int | None = None
+    patience: int | None = None
+
+
+@dg.asset(
+    group_name="model",
+    partitions_def=SITES,
+    op_tags=HEAVY_OP,
+    kinds={"optuna"},
+    description="The zone model's settings chosen on the validation span by an Optuna study "
+    "(TPE, median pruning; the test span is never read). Re-used while the rows it reads are "
+    "unchanged, so weekly retrains re-tune only when the regime changes. [model.fit] wins.",
+)
+def pimodnn_tuning(
+    context: dg.AssetExecutionContext,
+    config: ModelTuningConfig,
+    site: SiteResource,
+    clean_15min: CleanTable,
+    regime_windows: RegimeWindows,
+) -> dg.Output[TuningRef]:
+    from pipeline.modnn import tuning
+    from pipeline.modnn.config import site_fit_changes
+
+    if regime_windows.clean_sha256 != clean_15min.sha256:
+        raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
+    cfg = site.load(context.partition_key)
+    plan = cfg.model.tune
+    trials = plan.trials if config.trials is None else config.trials
+    base = _model_config(
+        ModelTrainingConfig(variant=config.variant, epochs=config.epochs, patience=config.patience),
+        cfg.model.fit,
+    )
+    empty = TuningRef(regime_windows.site, config.variant, clean_15min.sha256)
+    if trials == 0:
+        context.log.info("[model.tune] trials = 0: the defaults and [model.fit], not tuned")
+        md: dict[str, Any] = {"tuned": False, "cached": False, "why": "[model.tune] trials = 0"}
+        return dg.Output(empty, metadata=md)
+    fixed = sorted(site_fit_changes(cfg.model.fit))
+    try:
+        budget = tuning.Budget(
+            trials,
+            plan.timeout_s if config.timeout_s is None else config.timeout_s,
+            plan.workers if config.workers is None else config.workers,
+            plan.finalists if config.finalists is None else config.finalists,
+        )
+    except ValueError as e:
+        raise dg.Failure(f"pimodnn_tuning: {e}") from e
+    folder = tuning.tuning_dir(regime_windows.site)
+
+    def line(study: Any, trial: Any) -> None:
+        context.log.info(tuning.trial_line(study, trial, budget.trials))
+
+    try:
+        out = tuning.tune(
+            regime_windows.site,
+            clean_frame(clean_15min),
+            regime_windows.spans,
+            base,
+            fixed,
+            cfg.model.load_levels_kw,
+            budget,
+            folder=folder,
+            storage=_tuning_storage(context),
+            seed=plan.seed,
+            on_trial=line,
+            say=context.log.info,
+        )
+    except ValueError as e:  # nothing to tune, or no trial completed
+        raise dg.Failure(f"pimodnn_tuning: {e}") from e
+    ref = TuningRef(
+        site=regime_windows.site,
+        variant=config.variant,
+        clean_sha256=clean_15min.sha256,
+        params=out["best_params"],
+        study=out["study"],
+        key=out["key"],
+        storage=out["storage"],
+        best_value_c=out["best_value_c"],
+        n_trials=out["n_trials"],
+        seconds=out["seconds"],
+        result_json=str(folder / f"{out['key']}.json"),
+        plots_dir=str(folder / out["key"]),
+    )
+    reused = out["reused_trials"] >= budget.trials
+    images = "\n\n".join(
+        plots.markdown_image(Path(p).read_bytes(), name) for name, p in out["plots"].items()
+    )
+    return dg.Output(
+        ref,
+        metadata={
+            "tuned": True,
+            "cached": reused,  # every trial of the budget was in the stored study already
+            "study": out["study"],
+            "storage": out["storage"],
+            "best_value_c": round(float(out["best_value_c"]), 4),
+            "selection": out["selection"],
+            "finalists": dg.MetadataValue.md(_finalists_table(out)),
+            "best_params": dg.MetadataValue.json(out["best_params"]),
+            "trials": dg.MetadataValue.md(_trials_table(out)),
+            "n_complete": out["n_complete"],
+            "n_pruned": out["n_pruned"],
+            "n_failed": out["n_failed"],
+            "max_trv_ch": float(out["max_trv_ch"]),
+            "max_wrong_sign_fraction": float(out["max_wrong_sign_fraction"]),
+            "importances": dg.MetadataValue.json(out["importances"]),
+            "seconds": out["seconds"],
+            "plots": dg.MetadataValue.md(images),
+        },
+    )
+
+
+def _trials_table(out: dict[str, Any]) -> str:
+    rows = [
+        {
+            "trial": t["number"] + 1,
+            "state": t["state"],
+            "val MAE °C": t["value_c"],
+            "TRV °C·h": t.get("trv_ch"),
+            "epochs": t.get("epochs", t.get("pruned_at_epoch")),
+            **t["params"],
+        }
+        for t in out["trials"]
+    ]
+    return pd.DataFrame(rows).to_markdown(index=False, floatfmt=".4g")
+
+
+def _finalists_table(out: dict[str, Any]) -> str:
+    if not out["finalists"]:
+        return "no finalists: the best trial alone"
+    rows = [
+        {"trial": r["trial"] + 1, "mean val MAE °C": r["mean_c"], **r["value_by_seed_c"]}
+        for r in out["finalists"]
+    ]
+    return pd.DataFrame(rows).to_markdown(index=False, floatfmt=".4g")
+
+
+def _tuning_storage(context: dg.AssetExecutionContext) -> str | None:
+    """The fleet's Postgres when the Dagster instance runs on it (several processes or machines
+    then tune one study); None: the site's SQLite file under state/tuning."""
+    from pipeline.services.postgres import optuna_database_url
+
+    storage = type(context.instance.run_storage).__name__
+    return optuna_database_url() if "Postgres" in storage else None
+
+
 class ModelTrainingConfig(dg.Config):
     variant: str = "pimodnn"
     seed: int = 0
@@ -160,13 +317,25 @@ def pimodnn_model(
     site: SiteResource,
     clean_15min: CleanTable,
     regime_windows: RegimeWindows,
+    pimodnn_tuning: TuningRef,
 ) -> dg.Output[ModelRef]:
     from pipeline.modnn.train import fit, format_progress
 
     if regime_windows.clean_sha256 != clean_15min.sha256:
         raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
+    if pimodnn_tuning.clean_sha256 != clean_15min.sha256:
+        raise dg.Failure("pimodnn_tuning was made from another clean_15min: materialise it again")
     clean = clean_frame(clean_15min)
-    model_cfg = _model_config(config, site.load(context.partition_key).model.fit)
+    tuned = pimodnn_tuning.tuned and pimodnn_tuning.variant == config.variant
+    if pimodnn_tuning.tuned and not tuned:
+        context.log.info(
+            f"pimodnn_tuning tuned {pimodnn_tuning.variant}, not {config.variant}: its defaults"
+        )
+    model_cfg = _model_config(
+        config,
+        site.load(context.partition_key).model.fit,
+        pimodnn_tuning.params if tuned else {},
+    )
     site_name = regime_windows.site
     key = config_key(model_cfg.to_dict(), regime_windows.spans.to_dict(), clean_15min.sha256)
     cache = _model_dir(site_name) / "fits" / key
@@ -181,13 +350,23 @@ def pimodnn_model(
         context.log.info(format_progress(stats, eta, model_cfg.epochs))
 
     result = fit(clean, regime_windows.spans, model_cfg, progress=progress)
-    ref = _log_fit(mlflow, result, clean, model_cfg, regime_windows, cache, config)
+    ref = _log_fit(
+        mlflow,
+        result,
+        clean,
+        model_cfg,
+        regime_windows,
+        cache,
+        config,
+        pimodnn_tuning if tuned else None,
+    )
     s = result.summary()
     return dg.Output(
         ref,
         metadata={
             **{k: v for k, v in s.items() if isinstance(v, int | float | str | bool)},
             "cached": False,
+            "tuned_by": pimodnn_tuning.study if tuned else "not tuned (defaults, [model.fit])",
             "mlflow_run_id": ref.run_id,
             "registered_model": ref.model_name,
             "model_version": ref.version,
@@ -199,12 +378,15 @@ def pimodnn_model(
     )
 
 
-def _model_config(config: ModelTrainingConfig, fit_table: dict[str, Any]) -> Any:
-    """The run's settings over the site file's `[model.fit]` (as `thermopilot fit` does)."""
+def _model_config(
+    config: ModelTrainingConfig, fit_table: dict[str, Any], tuned: dict[str, Any] | None = None
+) -> Any:
+    """The run's settings over the site file's `[model.fit]`, over the tuned settings, over the
+    defaults (as `thermopilot fit --tuned` does)."""
     from pipeline.modnn.config import ModelConfig, site_fit_changes
 
     try:
-        changes = site_fit_changes(fit_table)
+        changes = dict(tuned or {}) | site_fit_changes(fit_table)
     except ValueError as e:
         raise dg.Failure(f"site file: {e}") from e
     changes |= {"variant": config.variant, "seed": config.seed, "threads": config.threads}
@@ -222,6 +404,7 @@ def _log_fit(
     rw: RegimeWindows,
     cache: Path,
     config: ModelTrainingConfig,
+    tuning: TuningRef | None = None,
 ) -> ModelRef:
     """Save the bundle in its cache folder, log and register it (`candidate`), remember it."""
     from pipeline.deploy.registry import set_candidate
@@ -231,6 +414,9 @@ def _log_fit(
 
     # what this fit is a function of (its declared upstream, pinned by hash), for MLflow
     prov = provenance(clean, model_cfg, rw.spans)
+    record = None if tuning is None else tuning.record()
+    if record is not None:
+        prov["tuning"] = record
     bundle_dir = save_bundle(result.bundle, cache)
     _copy_current(cache, rw.site)
     ref = log_and_register(
@@ -244,11 +430,24 @@ def _log_fit(
             "regime_windows": rw.to_dict(),
             "data_sha256": prov["data_sha256"],
             "provenance": prov,
+            **({} if record is None else {"tuning": record}),
         },
+        artifact_dirs=_tuning_artifacts(tuning),
     )
+    ref = dataclasses.replace(ref, tuning=record)
     set_candidate(mlflow.client(), ref.model_name, ref.version)  # every new version
     (cache / "ref.json").write_text(json.dumps(ref.to_dict(), indent=1))
     return ref
+
+
+def _tuning_artifacts(tuning: TuningRef | None) -> dict[str, Path]:
+    """The study's plots and its trial table, logged beside the model they chose."""
+    if tuning is None or not Path(tuning.plots_dir).is_dir():
+        return {}
+    folder = Path(tuning.plots_dir)
+    if Path(tuning.result_json).is_file():
+        shutil.copy(tuning.result_json, folder / "study.json")
+    return {"tuning": folder}
 
 
 def _copy_current(bundle_dir: Path, site: str) -> None:
@@ -318,6 +517,7 @@ def consistency_report(
         "model_version": pimodnn_model.version,
         "mlflow_run_id": pimodnn_model.run_id,
         "regime": regime_windows.regime,
+        "tuning": pimodnn_model.tuning,
     }
     data, md_path, pngs = build_report(
         ev, out_dir, mae_threshold_c=cfg.model.mae_threshold_c, extra=extra

@@ -158,6 +158,48 @@ class ModelConfig:
         return cls(**{k: v for k, v in d.items() if k in known})
 
 
+@dataclass(frozen=True)
+class SearchParam:
+    """One ModelConfig field the tuner may set (`pipeline/modnn/tuning.py`), with its range.
+
+    `prior`: the variant must carry it for the field to matter ("structure": f_A/f_B/f_E and
+    the thermal mass; "loss": the physics loss's alpha; "black_box": the plain LSTM only;
+    None: every variant)."""
+
+    name: str
+    kind: Literal["float", "int", "bool"]
+    low: float = 0.0
+    high: float = 1.0
+    log: bool = False
+    prior: str | None = None
+
+    def applies(self, cfg: ModelConfig) -> bool:
+        if self.prior == "black_box":
+            return not cfg.structure
+        return self.prior is None or self.prior in VARIANT_PRIORS[cfg.variant]
+
+
+# What `thermopilot tune` searches, declared once. Every field keeps the constrained variants'
+# sign guarantee structural: the proof in model.py holds for any weights, any module sizes, with
+# or without the thermal mass, so TRV 0 and no wrong sign hold in every trial (a test shows it).
+# Not searched: the window lengths (they change what a window and the test metric are), the
+# epochs/patience budget, the seed, and f_A at 0 hidden units (the slower PyTorch step loop).
+SEARCH_SPACE: tuple[SearchParam, ...] = (
+    SearchParam("fa_hidden", "int", 4, 32, log=True, prior=STRUCTURE),
+    SearchParam("fb_hidden", "int", 1, 8, prior=STRUCTURE),
+    SearchParam("fb_slope_max", "float", 1.0, 30.0, log=True, prior=STRUCTURE),
+    SearchParam("fe_hidden", "int", 4, 32, log=True, prior=STRUCTURE),
+    SearchParam("thermal_mass", "bool", prior=STRUCTURE),
+    SearchParam("gru_outdoor", "bool", prior=STRUCTURE),
+    SearchParam("alpha", "float", 0.1, 10.0, log=True, prior=LOSS),
+    SearchParam("lstm_hidden", "int", 8, 64, log=True, prior="black_box"),
+    SearchParam("encoder_teacher_ratio", "float", 0.0, 1.0),
+    SearchParam("hvac_off_weight", "float", 0.0, 4.0),
+    SearchParam("lr", "float", 2e-3, 3e-2, log=True),
+    SearchParam("weight_decay", "float", 1e-5, 1e-2, log=True),
+)
+
+
 # ModelConfig fields a run sets from its own flags or config, so a site file's [model.fit] may not.
 RUN_FIELDS = ("variant", "seed", "threads")
 

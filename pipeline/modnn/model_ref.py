@@ -18,6 +18,7 @@ class ModelRef:
     bundle_dir: str = ""
     variant: str = ""
     constrained: bool = True
+    tuning: dict[str, Any] | None = None  # the study its settings came from (TuningRef.record)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -29,6 +29,7 @@ def log_and_register(
     model_name: str,
     run_name: str,
     extra_params: dict[str, Any] | None = None,
+    artifact_dirs: dict[str, Path] | None = None,
 ) -> ModelRef:
     """Log `result` in a new run of the active experiment and register a version of `model_name`."""
     from mlflow.models import infer_signature
@@ -56,6 +57,8 @@ def log_and_register(
         if best is not None:
             mlflow.log_metrics({"best_val_loss": best.val_loss, "best_val_mae_c": best.val_mae_c})
         mlflow.log_artifacts(str(bundle_dir), artifact_path="bundle")
+        for where, folder in (artifact_dirs or {}).items():  # e.g. the tuning study's plots
+            mlflow.log_artifacts(str(folder), artifact_path=where)
         mlflow.set_tags({"variant": cfg.variant, "constrained": str(cfg.constrained)})
         info = mlflow.pyfunc.log_model(
             name="model",

@@ -324,3 +324,32 @@ def start_mlflow_server(
         f"mlflow server did not answer in {timeout_s:.0f} s:\n"
         + log.read_text(errors="replace")[-3000:]
     )
+
+
+OPTUNA_DB = "optuna"  # the tuning studies' database on the fleet's server (Dagster has its own)
+
+
+def optuna_database_url(db: str = OPTUNA_DB) -> str:
+    """The SQLAlchemy URL of the tuning studies' database on the server the Dagster instance
+    uses (config/dagster-postgres.yaml's THERMOPILOT_PG_* variables), created if missing. Its
+    own database: Optuna's tables (and its alembic_version) would clash with Dagster's."""
+    import psycopg2
+
+    env = {k: os.environ.get(k, v) for k, v in PG_ENV_DEFAULTS.items()}
+    host, port = env["THERMOPILOT_PG_HOST"], int(env["THERMOPILOT_PG_PORT"])
+    user, password = env["THERMOPILOT_PG_USER"], env["THERMOPILOT_PG_PASSWORD"]
+    conn = psycopg2.connect(
+        host=host, port=port, user=user, password=password or None, dbname="postgres"
+    )
+    conn.autocommit = True
+    try:
+        with conn.cursor() as cur:
+            cur.execute("select 1 from pg_database where datname = %s", (db,))
+            if cur.fetchone() is None:
+                # another worker may create it first
+                with contextlib.suppress(psycopg2.errors.DuplicateDatabase):
+                    cur.execute(f'CREATE DATABASE "{db}"')
+    finally:
+        conn.close()
+    auth = f"{user}:{password}" if password else user
+    return f"postgresql+psycopg2://{auth}@{host}:{port}/{db}"

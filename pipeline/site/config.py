@@ -243,6 +243,24 @@ class TariffSettings(_Strict):
     """the currency of the prices (a label)"""
 
 
+class ModelTuning(_Strict):
+    """`[model.tune]`: the budget of the `pimodnn_tuning` asset's Optuna study (settings chosen
+    on the validation span; `pipeline/modnn/tuning.py`). The study re-runs only when the rows
+    it reads change (a new regime, corrected data), so a weekly retrain re-uses it."""
+
+    trials: int = Field(default=24, ge=0, le=10_000)
+    """trials to finish (completed or pruned); 0: no tuning, the defaults and [model.fit]"""
+    timeout_s: float | None = Field(default=900.0, gt=0)
+    """stop starting trials after this many seconds (the trial count then varies with speed)"""
+    workers: int = Field(default=1, ge=1, le=64)
+    """processes sharing the study; 1 keeps the study reproducible on one machine"""
+    seed: int = Field(default=0, ge=0, le=2**32 - 1)
+    """the TPE sampler's seed"""
+    finalists: int = Field(default=4, ge=0, le=100)
+    """the best trials fitted again on seeds 1 and 2, the mean over three seeds choosing (one
+    seed's luck otherwise picks the winner); 0 or 1: the best trial alone"""
+
+
 class ModelSettings(_Strict):
     """The zone model and its consistency gate."""
 
@@ -265,6 +283,9 @@ class ModelSettings(_Strict):
 
         site_fit_changes(v)  # its messages name the key (model.fit.KEY), as load_site shows
         return v
+
+    tune: ModelTuning = ModelTuning()
+    """`[model.tune]`: how much the pipeline may spend choosing the model's settings"""
 
 
 class Cleaning(_Strict):
