@@ -7,7 +7,8 @@ For each building: `thermopilot tune` on the train/validation days (its own budg
 `thermopilot fit --seeds` with the defaults and with `--tuned`, on the same 30/7/15 split. The
 real office runs without the `[model.fit]` of its site file (what a new building gets). The
 virtual office is the demo's (120 days from 2025-05-01, heat lamps from 2025-07-01, its current
-regime fitted); the fleet buildings are `site simulate --fleet 3` (60 days from 2025-05-20).
+regime fitted); the fleet buildings are `site simulate --fleet 3` over the same days, with
+the same regime change.
 The state (default state/bench_tuning) keeps the trends and every study: a second run re-uses
 the studies (and says so) and re-fits only. Prints the table; writes the JSON and
 docs/benchmarks/bench_tuning.md.
@@ -72,26 +73,12 @@ def _inputs(
         )
     out = data / "fleet"
     if not (out / "sites").is_dir():
-        _run(
-            [
-                "site",
-                "simulate",
-                "--fleet",
-                "3",
-                "--days",
-                "60",
-                "--start",
-                "2025-05-20",
-                "--out",
-                str(out),
-            ],
-            env,
-            log,
-        )
+        days = ["--days", "120", "--start", "2025-05-01"]
+        _run(["site", "simulate", "--fleet", "3", *days, "--out", str(out)], env, log)
     site = out / "sites" / f"{name}.toml"
     if not site.is_file():
         raise FileNotFoundError(f"{site}: not a building of the simulated fleet")
-    return site, sorted((out / name).glob("*.csv")), []
+    return site, sorted((out / name).glob("*.csv")), ["--regime", "heat_lamps"]
 
 
 def _mean_line(fit: dict[str, Any]) -> dict[str, Any]:

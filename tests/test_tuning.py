@@ -90,6 +90,8 @@ def test_the_same_data_seed_and_trials_give_the_same_study(tmp_path: Path) -> No
     b = _tune(clean, tmp_path / "b", trials=4)
     assert _trials(a) == _trials(b) and a["best_params"] == b["best_params"]
     assert len({json.dumps(t["params"], sort_keys=True) for t in a["trials"]}) == 4  # it searched
+    base = {p.name: getattr(SMALL, p.name) for p in tuning.search_space(SMALL)}
+    assert a["trials"][0]["params"] == base  # the defaults are the first trial
     other = _tune(clean, tmp_path / "c", trials=4, seed=1)
     assert other["study"] != a["study"] and _trials(other) != _trials(a)
 
@@ -131,10 +133,15 @@ def test_the_finalists_mean_over_three_seeds_chooses(tmp_path: Path) -> None:
     complete = sorted(
         (t for t in out["trials"] if t["state"] == "complete"), key=lambda t: t["value_c"]
     )
-    assert [r["trial"] for r in final] == [t["number"] for t in complete[:4]]
-    for r, t in zip(final, complete, strict=False):
+    top = [t["number"] for t in complete[:4]]
+    assert [r["trial"] for r in final][:4] == top
+    # the base settings (trial 0) are a finalist whatever their seed-0 value
+    assert [r["trial"] for r in final] == top + ([] if 0 in top else [0])
+    assert [r["trial"] for r in final if r["base_settings"]] == [0]
+    value = {t["number"]: t["value_c"] for t in complete}
+    for r in final:
         by_seed = r["value_by_seed_c"]
-        assert set(by_seed) == {"0", "1", "2"} and by_seed["0"] == t["value_c"]
+        assert set(by_seed) == {"0", "1", "2"} and by_seed["0"] == value[r["trial"]]
         assert r["mean_c"] == pytest.approx(sum(by_seed.values()) / 3, abs=1e-6)
         assert r["max_trv_ch"] == 0 and r["max_wrong_sign_fraction"] == 0
     chosen = min(final, key=lambda r: r["mean_c"])

@@ -40,8 +40,9 @@ from pipeline.modnn.windows import Span, Spans
 
 TRIAL_SEED = 0  # every trial fits seed 0; `fit --seeds` measures the spread over seeds
 # One seed's validation MAE carries that seed's luck, and the best of many trials is the one
-# luck favoured most (the winner's curse). The best few trials are fitted again on these seeds,
-# and the mean over all three chooses. Validation only, like the study.
+# luck favoured most (the winner's curse). The best few trials and the base settings (the
+# study's first trial) are fitted again on these seeds, and the mean over all three chooses.
+# Validation only, like the study.
 FINALIST_SEEDS = (1, 2)
 JACOBIAN_WINDOWS = 8  # the wrong-sign check per trial, on evenly spaced validation windows
 SAMPLER: dict[str, Any] = {"name": "TPESampler", "multivariate": True, "n_startup_trials": 8}
@@ -206,6 +207,11 @@ class Problem:
         )
 
 
+def base_params(problem: Problem) -> dict[str, Any]:
+    """The base settings' value of each searched field (the defaults, or the site's)."""
+    return {p.name: getattr(problem.base, p.name) for p in problem.space}
+
+
 def _sampler(seed: int) -> optuna.samplers.BaseSampler:
     with warnings.catch_warnings():  # multivariate/constant_liar still warn as experimental
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -289,6 +295,9 @@ def run(
     from pipeline.modnn.train import FitFailed
 
     study = open_study(storage, name, seed)
+    if not study.get_trials(deepcopy=False):
+        # the base settings are the first trial: the study's best is never worse on validation
+        study.enqueue_trial(base_params(problem), user_attrs={"base_settings": True})
     remaining = budget.trials - finished(study)
     if remaining <= 0:
         return study
@@ -416,6 +425,10 @@ def finalists(
     if budget.finalists < 2 or len(done) < 2:
         return []
     best = sorted(done, key=lambda t: (t.value, t.number))[: budget.finalists]
+    # the base settings are always a finalist: tuned settings replace them only when they win
+    # on the three-seed mean, not on seed 0's luck
+    base = [t for t in done if t.user_attrs.get("base_settings")]
+    best += [t for t in base if t not in best]
     attrs = study.user_attrs
     todo = [(t, s) for t in best for s in FINALIST_SEEDS if f"finalist:{t.number}:{s}" not in attrs]
     if todo:
@@ -435,6 +448,7 @@ def finalists(
         rows.append(
             {
                 "trial": t.number,
+                "base_settings": bool(t.user_attrs.get("base_settings")),
                 "params": dict(t.params),
                 "value_by_seed_c": {
                     str(s): _round(v)

@@ -257,8 +257,9 @@ class ModelTuning(_Strict):
     seed: int = Field(default=0, ge=0, le=2**32 - 1)
     """the TPE sampler's seed"""
     finalists: int = Field(default=4, ge=0, le=100)
-    """the best trials fitted again on seeds 1 and 2, the mean over three seeds choosing (one
-    seed's luck otherwise picks the winner); 0 or 1: the best trial alone"""
+    """the best trials (and the base settings) fitted again on seeds 1 and 2, the mean over
+    three seeds choosing (one seed's luck otherwise picks the winner); 0 or 1: the best trial
+    alone"""
 
 
 class ModelSettings(_Strict):
