@@ -510,7 +510,8 @@ def summary(
         "variant": problem.base.variant,
         "objective": "validation rolling 24 h MAE [C] (test span never read)",
         "selection": (
-            f"the lowest mean validation MAE over seeds {seeds} among the {len(final)} best trials"
+            f"the lowest mean validation MAE over seeds {seeds} among {len(final)} finalists "
+            "(the best trials and the base settings)"
             if final
             else f"the best trial (seed {TRIAL_SEED})"
         ),
