@@ -22,13 +22,8 @@ def _seed_list(text: str) -> tuple[int, ...]:
     return seeds
 
 
-def add_parser(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "fit",
-        help="train a zone model (PI-ModNN or a baseline) and report accuracy and consistency",
-        description="Days count chronologically from the start of the clean data: "
-        "train, then validation (early stopping), then test.",
-    )
+def add_problem_arguments(p: argparse.ArgumentParser) -> None:
+    """The site, the files and the split: what `fit` and `tune` both take."""
     p.add_argument("--site", required=True, type=Path, help="site file (TOML)")
     p.add_argument(
         "--data", required=True, nargs="+", type=Path, metavar="FILE", help="trend export(s)"
@@ -37,6 +32,16 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--val-days", required=True, type=days)
     p.add_argument("--test-days", required=True, type=days)
     p.add_argument("--variant", default="pimodnn", choices=VARIANTS)
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "fit",
+        help="train a zone model (PI-ModNN or a baseline) and report accuracy and consistency",
+        description="Days count chronologically from the start of the clean data: "
+        "train, then validation (early stopping), then test.",
+    )
+    add_problem_arguments(p)
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument(
         "--seeds",

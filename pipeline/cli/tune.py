@@ -11,9 +11,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from pipeline.cli import UsageError, days, seed
+from pipeline.cli import UsageError, seed
+from pipeline.cli.fit import add_problem_arguments
 from pipeline.cli.outputs import write_json
-from pipeline.modnn.config import VARIANTS
 
 
 def _positive(kind: type) -> Any:
@@ -37,13 +37,7 @@ def add_parser(subparsers: Any) -> None:
         "validation (the objective), then test (never read). The best settings are stored "
         "under the state folder; `thermopilot fit --tuned` with the same data and days uses them.",
     )
-    p.add_argument("--site", required=True, type=Path, help="site file (TOML)")
-    p.add_argument(
-        "--data", required=True, nargs="+", type=Path, metavar="FILE", help="trend export(s)"
-    )
-    p.add_argument("--train-days", required=True, type=days)
-    p.add_argument("--val-days", required=True, type=days)
-    p.add_argument("--test-days", required=True, type=days)
+    add_problem_arguments(p)
     p.add_argument("--trials", required=True, type=_positive(int), help="trials to finish")
     p.add_argument(
         "--timeout",
@@ -62,7 +56,6 @@ def add_parser(subparsers: Any) -> None:
         "(default 4; 0 or 1: the best trial alone)",
     )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the study's result here")
-    p.add_argument("--variant", default="pimodnn", choices=VARIANTS)
     p.add_argument("--seed", type=seed, default=0, help="the sampler's seed (default 0)")
     p.add_argument("--epochs", type=int, help="maximum epochs per trial (default 200)")
     p.add_argument("--patience", type=int, help="early-stopping patience (default 10)")

@@ -138,6 +138,13 @@ def regime_windows(
     )
 
 
+def _same_clean(clean_15min: CleanTable, **handoffs: Any) -> None:
+    """Every hand-off was made from this clean table (a stale one is a Failure naming it)."""
+    for name, value in handoffs.items():
+        if value.clean_sha256 != clean_15min.sha256:
+            raise dg.Failure(f"{name} was made from another clean_15min: materialise it again")
+
+
 class ModelTuningConfig(dg.Config):
     """The study's budget; None: the site file's `[model.tune]` (its defaults: 24 trials,
     900 s, one worker)."""
@@ -171,8 +178,7 @@ def pimodnn_tuning(
     from pipeline.modnn import tuning
     from pipeline.modnn.config import site_fit_changes
 
-    if regime_windows.clean_sha256 != clean_15min.sha256:
-        raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
+    _same_clean(clean_15min, regime_windows=regime_windows)
     cfg = site.load(context.partition_key)
     plan = cfg.model.tune
     trials = plan.trials if config.trials is None else config.trials
@@ -321,10 +327,7 @@ def pimodnn_model(
 ) -> dg.Output[ModelRef]:
     from pipeline.modnn.train import fit, format_progress
 
-    if regime_windows.clean_sha256 != clean_15min.sha256:
-        raise dg.Failure("regime_windows was made from another clean_15min: materialise it again")
-    if pimodnn_tuning.clean_sha256 != clean_15min.sha256:
-        raise dg.Failure("pimodnn_tuning was made from another clean_15min: materialise it again")
+    _same_clean(clean_15min, regime_windows=regime_windows, pimodnn_tuning=pimodnn_tuning)
     clean = clean_frame(clean_15min)
     tuned = pimodnn_tuning.tuned and pimodnn_tuning.variant == config.variant
     if pimodnn_tuning.tuned and not tuned:
