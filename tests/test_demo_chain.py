@@ -103,9 +103,10 @@ def test_demo_chain_materialises_and_registers_a_model(isolated_state: Path) -> 
         assert run.data.params[k] == str(v), k
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id, "tuning")}
     assert "tuning/optimization_history.png" in artifacts and "tuning/study.json" in artifacts
-    assert "chosen on validation by study" in (
-        isolated_state / "models" / SITE / "report" / "report.md"
-    ).read_text()
+    assert (
+        "chosen on validation by study"
+        in (isolated_state / "models" / SITE / "report" / "report.md").read_text()
+    )
     version = client.get_model_version("virtual-office-pimodnn", registered["version"])
     assert version.tags["variant"] == "pimodnn"
     loaded = mlflow.pyfunc.load_model(f"models:/virtual-office-pimodnn/{registered['version']}")
