@@ -1,4 +1,4 @@
-"""Zone-model tuning (pipeline/modnn/tuning.py, `thermopilot tune`, `fit --tuned`): the study
+"""Zone-model tuning (pipeline/study/tuning.py, `thermopilot tune`, `fit --tuned`): the study
 never reads the test span, repeats itself, keeps the constraint in every trial, re-uses what it
 has, prunes through the fit's own epochs, and the site file's [model.fit] wins key by key.
 
@@ -16,10 +16,10 @@ import pandas as pd
 import pytest
 
 from pipeline.cli import main
-from pipeline.modnn import tuning
 from pipeline.modnn.config import BOUNDS, SEARCH_SPACE, ModelConfig
 from pipeline.modnn.windows import split_spans
 from pipeline.paths import PROJECT_ROOT
+from pipeline.study import tuning
 from tests.control_fixtures import clean_table
 
 LEVELS = (-4.0, -2.0, 0.0, 2.0, 4.0)

@@ -149,7 +149,7 @@ def _summary_line(out: dict[str, Any]) -> str:
 
 def _tuned(args: argparse.Namespace, site: Any, clean: Any, spans: Any, cfg: Any) -> Any:
     """(settings, tuning record): the stored best of `thermopilot tune` on the same problem."""
-    from pipeline.modnn import tuning
+    from pipeline.study import tuning
 
     fit_table = _site_model_changes(site, args.site)
     space = tuning.search_space(cfg, sorted(fit_table))

@@ -1,6 +1,6 @@
 """`thermopilot tune`: choose a site's zone-model settings on validation (an Optuna study).
 
-The study never reads the test span (pipeline/modnn/tuning.py). Its best settings are stored
+The study never reads the test span (pipeline/study/tuning.py). Its best settings are stored
 under the site's state, found again by `thermopilot fit --tuned` on the same data and split.
 """
 
@@ -81,7 +81,7 @@ def problem_inputs(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, list[s
 
 
 def run_tune(args: argparse.Namespace) -> int:
-    from pipeline.modnn import tuning
+    from pipeline.study import tuning
 
     site, clean, spans, base, fixed = problem_inputs(args)
     try:

@@ -175,8 +175,8 @@ def pimodnn_tuning(
     clean_15min: CleanTable,
     regime_windows: RegimeWindows,
 ) -> dg.Output[TuningRef]:
-    from pipeline.modnn import tuning
     from pipeline.modnn.config import site_fit_changes
+    from pipeline.study import tuning
 
     _same_clean(clean_15min, regime_windows=regime_windows)
     cfg = site.load(context.partition_key)

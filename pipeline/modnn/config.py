@@ -160,7 +160,7 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class SearchParam:
-    """One ModelConfig field the tuner may set (`pipeline/modnn/tuning.py`), with its range.
+    """One ModelConfig field the tuner may set (`pipeline/study/tuning.py`), with its range.
 
     `prior`: the variant must carry it for the field to matter ("structure": f_A/f_B/f_E and
     the thermal mass; "loss": the physics loss's alpha; "black_box": the plain LSTM only;

@@ -245,7 +245,7 @@ class TariffSettings(_Strict):
 
 class ModelTuning(_Strict):
     """`[model.tune]`: the budget of the `pimodnn_tuning` asset's Optuna study (settings chosen
-    on the validation span; `pipeline/modnn/tuning.py`). The study re-runs only when the rows
+    on the validation span; `pipeline/study/tuning.py`). The study re-runs only when the rows
     it reads change (a new regime, corrected data), so a weekly retrain re-uses it."""
 
     trials: int = Field(default=24, ge=0, le=10_000)
