@@ -10,7 +10,7 @@ STATE ?= $(CURDIR)/state
 export THERMOPILOT_STATE := $(STATE)
 export DAGSTER_HOME := $(STATE)/dagster_home
 
-.PHONY: lock lock-check docs demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui mutation
+.PHONY: lock lock-check docs demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui mutation drift-demo
 
 # Every package comes from requirements.lock (exact versions and sha256 hashes, dev tools and
 # pip itself included), written from pyproject.toml by `make lock`. The check runs first, with
@@ -47,6 +47,12 @@ $(DAGSTER_HOME)/dagster.yaml: config/dagster.yaml
 
 demo: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 	$(BIN)/thermopilot demo --json $(STATE)/demo_summary.json
+
+# the paper's drift story on its own Dagster instance with the daemon (state/story/drift): an
+# undeclared change of gains, found from the residuals, retrained by the sensor; the daemon is
+# stopped and started again after the fifth daily batch
+drift-demo: $(STAMP)
+	$(BIN)/thermopilot story drift --restart-after 5 --json $(STATE)/story/drift.json --page $(STATE)/story/drift-story.md
 
 # three virtual buildings in different climates, each a partition, on a PostgreSQL cluster
 # (state/postgres, kept) behind Dagster and `mlflow server`; the daemon runs two sites at a time

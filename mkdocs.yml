@@ -36,6 +36,9 @@ nav:
   - Quickstart: quickstart.md
   - Bring your own building: own-building.md
   - Operator's guide: operators.md
+  - The drift story:
+      - A regime change, found and retrained: drift-story.md
+      - No change, no retrain: drift-story-no-change.md
   - Reference:
       - Site file: site-file-reference.md
       - Site files explained: site-files.md

@@ -43,6 +43,7 @@ def defs() -> dg.Definitions:
         jobs=[
             jobs.demo_job,
             drift.retrain_job,
+            drift.model_retrain_job,
             drift.ingest_job,
             fleet.fleet_job,
             fleet.fleet_summary_job,

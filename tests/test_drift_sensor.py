@@ -185,3 +185,82 @@ def test_the_weekly_ticks_reach_monday_three_am_in_every_time_zone() -> None:
             tick = utc.replace(minute=0) + dt.timedelta(hours=1 if utc.minute else 0)
             assert (tick.weekday(), tick.hour) in windows, (zone, utc)
             assert weekly_due({zone: zone}, tick) == {zone: monday.isoformat()}, (zone, tick)
+
+
+def _site_with_retrain(folder, retrain: str):
+    from pipeline.paths import PROJECT_ROOT
+
+    text = (PROJECT_ROOT / "sites" / "virtual_office.toml").read_text()
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "site.toml").write_text(text + f'\n[drift]\nretrain = "{retrain}"\n')
+
+
+@pytest.mark.parametrize(
+    ("retrain", "job"), [("model", "model_retrain_job"), ("controller", "retrain_job")]
+)
+def test_a_drift_retrain_runs_the_job_the_site_file_chooses(tmp_path, retrain, job) -> None:
+    from pipeline.defs.drift import retrain_job_name
+    from pipeline.defs.site_resource import SiteResource
+
+    _site_with_retrain(tmp_path, retrain)
+    assert retrain_job_name(SITE, SiteResource(sites_dir=str(tmp_path))) == job
+    # a site without a site file: the whole chain, whose first step names the missing file
+    assert retrain_job_name("gone", SiteResource(sites_dir=str(tmp_path))) == "retrain_job"
+
+
+def test_the_sensor_names_the_job_of_each_request() -> None:
+    with dg.instance_for_test() as instance:
+        _report(instance, residuals(12, "2025-07-01", 12.0))
+        (req,) = _tick(instance, None).run_requests
+        assert req.job_name == "retrain_job"  # sites/virtual_office.toml: the default
+
+
+def test_the_model_retrain_job_is_the_model_alone() -> None:
+    from pipeline.definitions import defs
+
+    keys = defs().resolve_job_def("model_retrain_job").asset_layer.selected_asset_keys
+    assert sorted(k.to_user_string() for k in keys) == [
+        "consistency_report",
+        "model_residuals",
+        "pimodnn_model",
+        "pimodnn_tuning",
+        "regime_windows",
+    ]
+
+
+def test_an_ingest_before_the_first_model_leaves_the_residuals_out(isolated_state) -> None:
+    from pipeline.definitions import defs
+    from pipeline.defs.drift import ingest_selection
+
+    job = defs().resolve_job_def("ingest_job").asset_layer.selected_asset_keys
+    assert set(ingest_selection(False)) == job - {dg.AssetKey("model_residuals")}
+    assert ingest_selection(True) is None  # the whole job
+    with dg.instance_for_test() as instance:
+        register_sites(instance, [SITE])
+        (isolated_state / "landing" / SITE).mkdir(parents=True)
+        (isolated_state / "landing" / SITE / "t.csv").write_text("x\n1\n")
+        first = landing_sensor(dg.build_sensor_context(instance=instance))
+        assert first.run_requests[0].asset_selection == ingest_selection(False)
+        instance.report_runless_asset_event(
+            dg.AssetMaterialization("pimodnn_model", partition=SITE)
+        )
+        (isolated_state / "landing" / SITE / "u.csv").write_text("y\n2\n")
+        later = landing_sensor(dg.build_sensor_context(cursor=first.cursor, instance=instance))
+        assert later.run_requests[0].asset_selection is None
+
+
+@pytest.mark.parametrize(
+    ("raw", "ok"), [(None, 60), ("10", 10), ("5", 5), ("4", None), ("ten", None)]
+)
+def test_the_sensor_interval_comes_from_the_environment(monkeypatch, raw, ok) -> None:
+    from pipeline.defs.drift import sensor_interval_s
+
+    if raw is None:
+        monkeypatch.delenv("THERMOPILOT_SENSOR_INTERVAL_S", raising=False)
+    else:
+        monkeypatch.setenv("THERMOPILOT_SENSOR_INTERVAL_S", raw)
+    if ok is None:
+        with pytest.raises(ValueError, match="THERMOPILOT_SENSOR_INTERVAL_S"):
+            sensor_interval_s()
+    else:
+        assert sensor_interval_s() == ok

@@ -30,6 +30,7 @@ COMMANDS = (
     "registry",
     "demo",
     "fleet",
+    "story",
 )
 
 

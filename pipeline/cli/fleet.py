@@ -19,13 +19,13 @@ import signal
 import subprocess
 import sys
 import time
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from pipeline import paths
 from pipeline.cli import seed
+from pipeline.cli.dagster_runs import cancel_unfinished, daemon, launch, run_times, wait
 from pipeline.cli.outputs import write_json
 
 # A fleet demo that fits a 2-core machine: shorter simulation, spans and SAC run than the
@@ -62,7 +62,6 @@ PROFILES: dict[str, dict[str, Any]] = {
     },
 }
 OPEN_GATES = "\n[model]\nmae_threshold_c = 5.0\n\n[control]\nmax_violation_ch_per_day = 1000.0\n"
-TERMINAL = {"SUCCESS", "FAILURE", "CANCELED"}
 
 
 def add_parser(sub: Any) -> None:
@@ -136,112 +135,6 @@ def write_sites(n: int, seed: int, out: Path, extra_toml: str = "") -> list[Any]
     }
     (out / FLEET_MANIFEST).write_text(json.dumps(manifest, indent=2), encoding="utf-8")
     return specs
-
-
-@contextlib.contextmanager
-def daemon(env: dict[str, str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
-    """`dagster-daemon run` for the project's workspace (run queue, sensors, schedules)."""
-    exe = Path(sys.executable).with_name("dagster-daemon")
-    with open(log, "ab") as out:
-        proc = subprocess.Popen(
-            [str(exe), "run", "-w", str(paths.PROJECT_ROOT / "workspace.yaml")],
-            cwd=paths.PROJECT_ROOT,
-            env=env,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
-    try:
-        yield proc
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-
-
-def launch(job: str, site: str | None, run_config: dict[str, Any], env: dict[str, str]) -> str:
-    """Queue one run of `job` (for partition `site`) on the instance; return its run id."""
-    run_id = str(uuid.uuid4())
-    tags = {"dagster/partition": site, "thermopilot/site": site} if site else {}
-    cmd = [
-        str(Path(sys.executable).with_name("dagster")),
-        "job",
-        "launch",
-        "-j",
-        job,
-        "-w",
-        str(paths.PROJECT_ROOT / "workspace.yaml"),
-        "--run-id",
-        run_id,
-        "--config-json",
-        json.dumps(run_config),
-        "--tags",
-        json.dumps(tags),
-    ]
-    done = subprocess.run(cmd, cwd=paths.PROJECT_ROOT, env=env, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise RuntimeError(f"dagster job launch {job} ({site}) failed:\n{done.stderr[-3000:]}")
-    return run_id
-
-
-def cancel_unfinished(instance: Any, runs: dict[str, str]) -> None:
-    """Stop the runs this demo queued that have not finished (the demo was interrupted)."""
-    for name, rid in runs.items():
-        run = instance.get_run_by_id(rid)
-        if run is None or run.status.value in TERMINAL:
-            continue
-        if run.status.value in {"QUEUED", "NOT_STARTED"}:
-            instance.report_run_canceled(run, message="the fleet demo was interrupted")
-        else:
-            instance.run_launcher.terminate(rid)
-        print(f"  cancelled {name} ({rid})", file=sys.stderr)
-
-
-def wait(instance: Any, runs: dict[str, str], timeout_s: float, every_s: float = 20.0) -> None:
-    """Until every run is finished; a line of statuses every `every_s` seconds."""
-    t0 = last = time.monotonic()
-    while True:
-        status = {name: instance.get_run_by_id(rid).status.value for name, rid in runs.items()}
-        if all(s in TERMINAL for s in status.values()):
-            return
-        if time.monotonic() - t0 > timeout_s:
-            raise RuntimeError(f"runs not finished after {timeout_s / 60:.0f} min: {status}")
-        if time.monotonic() - last >= every_s:
-            last = time.monotonic()
-            line = ", ".join(f"{k} {v}" for k, v in status.items())
-            print(f"  [{time.monotonic() - t0:5.0f} s] {line}", flush=True)
-        time.sleep(2.0)
-
-
-def failures(instance: Any, run_id: str) -> dict[str, str]:
-    """Failed step -> the first line of its error."""
-    out = {}
-    for record in instance.all_logs(run_id):
-        event = record.dagster_event
-        if event is not None and event.is_step_failure:
-            error = event.event_specific_data.error
-            out[str(event.step_key)] = (error.message if error else "").strip().splitlines()[0]
-    return out
-
-
-def run_times(instance: Any, run_id: str) -> dict[str, Any]:
-    """Status, times and outcome of a run. `outcome` GATED: every failure is a blocking
-    check (a gate the site's models did not pass), not an error."""
-    rec = instance.get_run_record_by_id(run_id)
-    start, end = rec.start_time, rec.end_time
-    status = rec.dagster_run.status.value
-    failed = failures(instance, run_id) if status == "FAILURE" else {}
-    gated = bool(failed) and all("blocking asset check failed" in m for m in failed.values())
-    return {
-        "run_id": run_id,
-        "status": status,
-        "outcome": "GATED" if gated else status,
-        "failed_steps": failed,
-        "start": start,
-        "end": end,
-        "seconds": round(end - start, 1) if start and end else None,
-    }
 
 
 PG_PORT = int(os.environ.get("THERMOPILOT_PG_PORT", "54329"))

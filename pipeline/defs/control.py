@@ -70,10 +70,6 @@ def pimodnn_ensemble(
     ens = EnsembleRef(**{**ens.to_dict(), "model_versions": [pimodnn_model.version]})
     if ens.trained:
         _log_members(mlflow, ens, regime_windows.site, pimodnn_model.run_id)
-    if not why:  # its consistency checks passed: this version is the production zone model
-        from pipeline.deploy.registry import set_production
-
-        set_production(mlflow.client(), pimodnn_model.model_name, pimodnn_model.version)
     return dg.Output(
         ens,
         metadata={

@@ -10,6 +10,7 @@ re-evaluation or a restart never records or requests the same boundary twice.
 import datetime as dt
 import hashlib
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -87,6 +88,8 @@ def model_residuals(
             "last_ratio": rep.last_ratio if rep.last_ratio is not None else -1.0,
             "streak_days": rep.streak_days,
             "suggested_boundary": rep.suggested_boundary or NO_BOUNDARY,
+            # ruptures' one break of the daily MAE, shown beside the streak rule's boundary
+            "changepoint_boundary": rep.extra.get("changepoint_boundary") or "none (too few days)",
             "days_since_boundary": rep.days_since_boundary,
             # the drift sensor reads these three (the site's [drift] settings)
             "days_required": rep.days_required,
@@ -107,6 +110,34 @@ retrain_job = dg.define_asset_job(
     description="Retrain from regime_windows on: model, report, ensemble, agent, evaluation, "
     "bundle, residuals. Requested by the drift sensor and the weekly schedule.",
 )
+
+# The zone model alone ([drift] retrain = "model"): a site that runs no controller chain, or one
+# whose operator wants the model first and the agent on demand.
+MODEL_RETRAIN = ("regime_windows", "pimodnn_tuning", "pimodnn_model", "consistency_report")
+model_retrain_job = dg.define_asset_job(
+    "model_retrain_job",
+    selection=dg.AssetSelection.assets(*MODEL_RETRAIN, "model_residuals"),
+    executor_def=dg.in_process_executor,
+    description="Retrain the zone model only: regime windows, tuning, fit, consistency report "
+    "(production if it passes), fresh residuals. The drift sensor requests it for sites with "
+    '[drift] retrain = "model".',
+)
+RETRAIN_JOBS = {"controller": retrain_job, "model": model_retrain_job}
+
+
+def sensor_interval_s() -> int:
+    """Seconds between a sensor's evaluations: THERMOPILOT_SENSOR_INTERVAL_S, default 60. The
+    drift story sets 10 so that a day's batch takes seconds, not minutes; below 5 the daemon's
+    own loop (5 s) is the limit anyway."""
+    raw = os.environ.get("THERMOPILOT_SENSOR_INTERVAL_S", "60")
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ValueError(f"THERMOPILOT_SENSOR_INTERVAL_S={raw!r}: expected whole seconds") from None
+    if not 5 <= value <= 86_400:
+        raise ValueError(f"THERMOPILOT_SENSOR_INTERVAL_S={value}: expected 5 to 86400 seconds")
+    return value
+
 
 ingest_job = dg.define_asset_job(
     "ingest_job",
@@ -180,9 +211,11 @@ def retrain_run_config(boundary: str, days_since: float) -> dict[str, Any]:
     }
 
 
-def _latest(context: dg.SensorEvaluationContext, site: str) -> tuple[int | None, dict[str, Any]]:
+def _latest(
+    context: dg.SensorEvaluationContext, site: str, asset: str = "model_residuals"
+) -> tuple[int | None, dict[str, Any]]:
     records = context.instance.fetch_materializations(
-        dg.AssetRecordsFilter(asset_key=dg.AssetKey("model_residuals"), asset_partitions=[site]),
+        dg.AssetRecordsFilter(asset_key=dg.AssetKey(asset), asset_partitions=[site]),
         limit=1,
     ).records
     if not records:
@@ -197,11 +230,25 @@ def site_cursors(text: str | None) -> dict[str, Any]:
     return json.loads(text) if text else {}
 
 
+def retrain_job_name(site: str, sites: SiteResource | None = None) -> str:
+    """The job a drift retrain of `site` runs: its `[drift] retrain` (the whole chain, else the
+    model alone). A site file that went away or does not load gets the whole chain, whose first
+    step then fails with the file's own error."""
+    try:
+        choice = (sites or SiteResource()).load(site).drift.retrain
+    except dg.Failure:
+        choice = "controller"
+    return RETRAIN_JOBS[choice].name
+
+
 @dg.sensor(
-    job=retrain_job, minimum_interval_seconds=60, default_status=dg.DefaultSensorStatus.RUNNING
+    jobs=[retrain_job, model_retrain_job],
+    minimum_interval_seconds=sensor_interval_s(),
+    default_status=dg.DefaultSensorStatus.RUNNING,
 )
 def residual_drift_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
-    """Each site on its own: its residuals, its cursor entry, a retrain run of its partition."""
+    """Each site on its own: its residuals, its cursor entry, a retrain run of its partition
+    (`retrain_job`, or `model_retrain_job` where `[drift] retrain = "model"`)."""
     cursors = site_cursors(context.cursor)
     events: list[dg.AssetObservation] = []
     requests: list[dg.RunRequest] = []
@@ -225,6 +272,7 @@ def residual_drift_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResul
             requests.append(
                 dg.RunRequest(
                     run_key=f"{site}:{tick.request}",
+                    job_name=retrain_job_name(site),
                     partition_key=site,
                     run_config=retrain_run_config(tick.request, float(md["days_since_boundary"])),
                     tags={"thermopilot/boundary": tick.request, "thermopilot/site": site},
@@ -248,9 +296,22 @@ def landing_state(folder: Path) -> dict[str, list[Any]]:
     return {str(p.relative_to(folder)): [p.stat().st_size, file_sha256(p)] for p in files}  # type: ignore[misc]
 
 
-@dg.sensor(job=ingest_job, minimum_interval_seconds=60)
+def ingest_selection(has_model: bool) -> list[dg.AssetKey] | None:
+    """What an ingest run materialises: all of ingest_job, or, before the site has a zone model,
+    all but model_residuals (which would fail on the missing model)."""
+    if has_model:
+        return None
+    from pipeline import sqlmodels
+    from pipeline.defs.ingest import clean_15min, raw_trends
+
+    sql = [dg.AssetKey(name) for name in sqlmodels.load_models()]
+    return sorted([*raw_trends.keys, *sql, *clean_15min.keys], key=lambda k: k.to_user_string())
+
+
+@dg.sensor(job=ingest_job, minimum_interval_seconds=sensor_interval_s())
 def landing_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
-    """New or changed files in a site's landing folder: an ingest run of that site only."""
+    """New or changed files in a site's landing folder: an ingest run of that site only (with
+    fresh residuals once the site has a zone model)."""
     cursors = site_cursors(context.cursor)
     requests = []
     for site in context.instance.get_dynamic_partitions(SITES.name or "sites"):
@@ -264,6 +325,9 @@ def landing_sensor(context: dg.SensorEvaluationContext) -> dg.SensorResult:
             dg.RunRequest(
                 run_key=f"{site}:{digest}",
                 partition_key=site,
+                asset_selection=ingest_selection(
+                    _latest(context, site, "pimodnn_model")[0] is not None
+                ),
                 tags={"thermopilot/changed": ",".join(changed)[:200], "thermopilot/site": site},
             )
         )

@@ -530,6 +530,16 @@ def consistency_report(
         f"MAE {data['mae_c']:.3f} °C, TRV {data['trv_ch']:.4g} °C·h, "
         f"wrong sign {data['wrong_sign_fraction']:.3%}"
     )
+    from pipeline.consistency.gate import consistency_failures
+    from pipeline.deploy.registry import set_production
+
+    why = consistency_failures(data, cfg.model.mae_threshold_c)
+    if not why:  # its consistency checks passed: this version is the production zone model
+        set_production(mlflow.client(), pimodnn_model.model_name, pimodnn_model.version)
+    context.log.info(
+        f"version {pimodnn_model.version}: "
+        + ("production" if not why else f"not production ({'; '.join(why)})")
+    )
     return dg.Output(
         data,
         metadata={

@@ -95,6 +95,21 @@ def _latest_run(daily: list[dict[str, Any]], threshold: float, required: int) ->
     return trailing
 
 
+def changepoint_boundary(daily: list[dict[str, Any]], min_size: int = 2) -> str | None:
+    """The day the daily MAE series changes level, found by a change-point library rather than a
+    streak rule: ruptures' binary segmentation with a least-squares cost, one break. Its answer
+    is where the series splits best, not whether it changed (one break is always found), so the
+    streak rule decides that there is drift and this names the day beside it. None with fewer
+    than 2 x `min_size` days."""
+    if len(daily) < 2 * min_size:
+        return None
+    import ruptures as rpt
+
+    signal = np.array([row["mae_c"] for row in daily], dtype=float)[:, None]
+    breaks = rpt.Binseg(model="l2", min_size=min_size, jump=1).fit(signal).predict(n_bkps=1)
+    return str(daily[breaks[0]]["date"])
+
+
 def residual_report(
     clean: pd.DataFrame,
     starts: np.ndarray,
@@ -129,4 +144,5 @@ def residual_report(
         days_since_boundary=round(since, 2),
         last_ratio=daily[-1]["ratio"] if daily else None,
         model_version=model_version,
+        extra={"changepoint_boundary": changepoint_boundary(daily)},
     )

@@ -40,6 +40,11 @@ def residuals_png(rep: Residuals) -> bytes:
         for a in (top, bottom):
             a.axvline(b, color="tab:purple", lw=1.0)
         bottom.text(b, rep.threshold_ratio, f" boundary {rep.suggested_boundary}", fontsize=7)
+    changepoint = rep.extra.get("changepoint_boundary")
+    if changepoint and rep.suggested_boundary:  # beside the streak rule's day, once it has one
+        c = pd.Timestamp(changepoint)
+        top.axvline(c, color="tab:green", lw=1.0, ls=":", label=f"change point {changepoint}")
+        top.legend(fontsize=7)
     bottom.set_ylabel("MAE / validation MAE")
     bottom.set_title(
         f"drift streak {rep.streak_days} of {rep.days_required} day(s) needed", fontsize=8

@@ -358,6 +358,10 @@ class DriftSettings(_Strict):
     """drifted days in a row before a boundary is suggested"""
     min_regime_days: int = Field(default=14, ge=3)
     """clean days of the new regime needed before a retrain is requested"""
+    retrain: Literal["controller", "model"] = "controller"
+    """what a drift retrain runs: "controller", the model and the whole controller chain after
+    it (`retrain_job`); "model", the zone model alone (`model_retrain_job`: tuning, fit,
+    consistency report, residuals)"""
 
 
 class SiteConfig(_Strict):
