@@ -274,7 +274,10 @@ def _story(
         dagster_cli(["sensor", "start", "landing_sensor"], env)
         dagster_cli(["schedule", "stop", "weekly_retrain"], env)  # the sensors alone decide
         event(
-            None, "daemon started", f"landing and drift sensors every {args.interval} s; log {log}"
+            None,
+            "daemon started",
+            f"landing and drift sensors every {args.interval} s; log "
+            f"{log.relative_to(paths.PROJECT_ROOT) if log.is_relative_to(paths.PROJECT_ROOT) else log}",
         )
         for i, batch in enumerate(batches):
             _land(batch, landing)
