@@ -148,3 +148,38 @@ def test_the_change_point_library_finds_a_level_shift_in_the_daily_mae() -> None
     daily = [{"date": d, "mae_c": m} for d, m in zip(days, mae, strict=False)]
     assert changepoint_boundary(daily) == "2025-07-07"
     assert changepoint_boundary(daily[:3]) is None  # fewer than two segments of two days
+
+
+def test_a_second_story_on_the_same_folder_is_refused_in_one_line(tmp_path, capsys) -> None:
+    import fcntl
+
+    from pipeline.cli import main
+
+    state = tmp_path / "story"
+    state.mkdir()
+    (state / "kept.txt").write_text("the first story's")
+    with open(tmp_path / ".story.lock", "w") as held:  # the first story holds it
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(["story", "drift", "--state", str(state)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"thermopilot story: error: --state {state}: another story is running there "
+        f"(lock {tmp_path / '.story.lock'})"
+    ]
+    assert (state / "kept.txt").exists()  # nothing emptied
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--days-after", "0"], "--days-after must be 1 to 60, got 0"),
+        (["--restart-after", "30"], "--restart-after must be 1 to --days-after (23), got 30"),
+        (["--interval", "2"], "--interval must be 5 to 600 seconds, got 2"),
+    ],
+)
+def test_bad_story_flags_are_one_line(tmp_path, capsys, flags, message) -> None:
+    from pipeline.cli import main
+
+    assert main(["story", "drift", "--state", str(tmp_path / "s"), *flags]) == 2
+    assert capsys.readouterr().err.strip() == f"thermopilot story: error: {message}"
+    assert not (tmp_path / "s").exists()

@@ -22,12 +22,14 @@ its state in its own folder (default state/story/drift, or drift-no-change), emp
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import os
 import shutil
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -191,6 +193,31 @@ def run_drift(args: argparse.Namespace) -> int:
         from pipeline.cli import UsageError
 
         raise UsageError(f"--state {state}: the story empties its folder; give it its own")
+    with _one_story_at(state):
+        return _run_drift(args, state)
+
+
+@contextlib.contextmanager
+def _one_story_at(state: Path) -> Iterator[None]:
+    """A second story on the same folder would empty it under the first: refused in one line
+    (an flock beside the folder, released when the process ends, however it ends)."""
+    import fcntl
+
+    from pipeline.cli import UsageError
+
+    state.parent.mkdir(parents=True, exist_ok=True)
+    lock = state.parent / f".{state.name}.lock"
+    with open(lock, "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UsageError(
+                f"--state {state}: another story is running there (lock {lock})"
+            ) from None
+        yield
+
+
+def _run_drift(args: argparse.Namespace, state: Path) -> int:
     if state.exists():
         shutil.rmtree(state)
     state.mkdir(parents=True)
@@ -256,6 +283,11 @@ def _story(
     batches = daily_batches(list(sim.files), CHANGE, state / "exports")
     site_file = state / "sites" / "virtual_office.toml"
     settings = load_site(site_file).drift.model_dump() | {"sensor_interval_s": args.interval}
+    if change and args.days_after <= settings["min_regime_days"]:
+        clock.say(
+            f"note: {args.days_after} day(s) after the change; a retrain needs more than "
+            f"[drift] min_regime_days = {settings['min_regime_days']}, so none can be requested"
+        )
     result = StoryResult(change=change.isoformat() if change else None, settings=settings)
     landing = paths.site_landing_dir(SITE)
     landing.mkdir(parents=True, exist_ok=True)
