@@ -151,10 +151,11 @@ def _trigger(tags: dict[str, str]) -> str:
     return tags.get("thermopilot/trigger", "a human")
 
 
-def _ingests_of(inst: Any, name: str) -> list[Any]:
+def _ingests_of(records: list[Any], name: str) -> list[Any]:
+    """The landing sensor's runs among `records` that ingested export `name`."""
     return [
         r
-        for r in _runs(inst)
+        for r in records
         if r.dagster_run.tags.get("dagster/sensor_name") == "landing_sensor"
         and name in r.dagster_run.tags.get("thermopilot/changed", "").split(",")
     ]
@@ -164,10 +165,15 @@ def _ingested(inst: Any, name: str) -> Any:
     """A poll: the ingest runs of export `name` once there is one and all have finished."""
 
     def done() -> list[Any] | None:
-        runs = _ingests_of(inst, name)
+        runs = _ingests_of(_runs(inst), name)
         return runs if runs and all(map(_terminal, runs)) else None
 
     return done
+
+
+def _row(at_s: float, name: str, detail: str) -> dict[str, Any]:
+    """One line of the timeline."""
+    return {"at_s": at_s, "event": name, "detail": detail}
 
 
 def _terminal(record: Any) -> bool:
@@ -264,9 +270,9 @@ def _environment(state: Path, interval: int) -> dict[str, str]:
 def _story(
     args: argparse.Namespace, state: Path, env: dict[str, str], clock: Clock, inst: Any
 ) -> Any:
-    from pipeline.cli.dagster_runs import dagster_cli, launch, start_daemon, stop_daemon
+    from pipeline.cli.dagster_runs import dagster_cli, start_daemon, stop_daemon
     from pipeline.defs.partitions import register_sites
-    from pipeline.deploy.drift_story import STORY_DRIFT, StoryResult, daily_batches
+    from pipeline.deploy.drift_story import StoryResult, daily_batches
     from pipeline.site.config import load_site
     from pipeline.tracking import configure_mlflow
     from pipeline.virtual_site.simulate import simulate_site
@@ -298,7 +304,7 @@ def _story(
     old = None
 
     def event(when: float | None, name: str, detail: str) -> None:
-        events.append({"at_s": clock.at(when), "event": name, "detail": detail})
+        events.append(_row(clock.at(when), name, detail))
         clock.say(f"{name}: {detail}")
 
     daemon = start_daemon(env, log)
@@ -336,7 +342,7 @@ def _story(
                     f"({_trigger(r.dagster_run.tags)}, {r.dagster_run.status.value})",
                 )
             if i == 0:
-                old = _first_model(clock, inst, env, launch, event)
+                old = _first_model(clock, inst, env, event)
                 result.old_version = old.version
         # the last residuals reach the drift sensor, and any retrain it asked for ends
         time.sleep(2 * args.interval + 10)
@@ -349,17 +355,17 @@ def _story(
     if old is None:
         raise RuntimeError("no first model: the story ended before its first batch")
     _measure(result, inst, batches, old, clock)
-    result.settings = {k: result.settings[k] for k in (*STORY_DRIFT, "sensor_interval_s")}
     result.wall_seconds = clock.at()
     events.sort(key=lambda e: e["at_s"])
     return result
 
 
-def _first_model(clock: Clock, inst: Any, env: dict[str, str], launch: Any, event: Any) -> Any:
+def _first_model(clock: Clock, inst: Any, env: dict[str, str], event: Any) -> Any:
     """The person's one run: the zone model on June, which must come out `production`."""
     import dagster as dg
     import mlflow
 
+    from pipeline.cli.dagster_runs import launch, wait
     from pipeline.defs.io_manager import JsonIOManager
     from pipeline.deploy import registry
 
@@ -371,13 +377,8 @@ def _first_model(clock: Clock, inst: Any, env: dict[str, str], launch: Any, even
         tags={"thermopilot/trigger": "a human (thermopilot story)"},
     )
     event(None, "first model requested", f"model_retrain_job run {rid[:8]} on June ({FIRST_FIT})")
-    rec = _wait_until(
-        clock,
-        lambda: (lambda r: r if r is not None and _terminal(r) else None)(
-            inst.get_run_record_by_id(rid)
-        ),
-        "the first model",
-    )
+    wait(inst, {"first model": rid}, clock.left())
+    rec = inst.get_run_record_by_id(rid)
     if rec.dagster_run.status.value != "SUCCESS":
         raise RuntimeError(f"the first model's run {rid} ended {rec.dagster_run.status.value}")
     ref = JsonIOManager().value(dg.AssetKey("pimodnn_model"), SITE)
@@ -393,30 +394,30 @@ def _measure(result: Any, inst: Any, batches: list[Any], old: Any, clock: Clock)
     import dagster as dg
 
     from pipeline.cli.dagster_runs import run_times
+    from pipeline.defs.drift import NO_CHANGEPOINT
     from pipeline.defs.io_manager import JsonIOManager
 
     records = _runs(inst)
+    # GATED: failed only on a blocking check (a model under its bar), not an error
+    times = {r.dagster_run.run_id: run_times(inst, r.dagster_run.run_id) for r in records}
     for r in records:
         tags = r.dagster_run.tags
-        job = r.dagster_run.job_name
         what = tags.get("thermopilot/changed", "") or (
             f"from {tags['thermopilot/boundary']}" if "thermopilot/boundary" in tags else ""
         )
+        t = times[r.dagster_run.run_id]
         result.runs.append(
             {
                 "run_id": r.dagster_run.run_id,
-                "job": job,
+                "job": r.dagster_run.job_name,
                 "trigger": _trigger(tags),
-                # GATED: failed only on a blocking check (a model under its bar), not an error
-                "status": run_times(inst, r.dagster_run.run_id)["outcome"],
-                "seconds": round(r.end_time - r.start_time, 1)
-                if r.start_time and r.end_time
-                else None,
+                "status": t["outcome"],
+                "seconds": t["seconds"],
                 "what": what,
             }
         )
     result.ingest_runs_per_batch = {
-        b.path.name: len(_ingests_of(inst, b.path.name)) for b in batches
+        b.path.name: len(_ingests_of(records, b.path.name)) for b in batches
     }
     retrains = [
         r
@@ -426,62 +427,57 @@ def _measure(result: Any, inst: Any, batches: list[Any], old: Any, clock: Clock)
     ]
     result.retrain_runs = len(retrains)
     for r in retrains:
-        b = r.dagster_run.tags.get("thermopilot/boundary")
+        rid, b = r.dagster_run.run_id, r.dagster_run.tags.get("thermopilot/boundary")
         result.boundary = result.boundary or b
+        requested = clock.at(r.create_timestamp.timestamp())
+        result.retrain_requested_after_s = result.retrain_requested_after_s or requested
         result.events.append(
-            {
-                "at_s": clock.at(r.create_timestamp.timestamp()),
-                "event": "retrain requested",
-                "detail": f"{r.dagster_run.job_name} run {r.dagster_run.run_id[:8]} from {b} "
-                f"(sensor residual_drift_sensor)",
-            }
+            _row(
+                requested,
+                "retrain requested",
+                f"{r.dagster_run.job_name} run {rid[:8]} from {b} (sensor residual_drift_sensor)",
+            )
         )
         if r.end_time:
             result.events.append(
-                {
-                    "at_s": clock.at(r.end_time),
-                    "event": "retrain finished",
-                    "detail": f"run {r.dagster_run.run_id[:8]} "
-                    f"{run_times(inst, r.dagster_run.run_id)['outcome']}",
-                }
+                _row(
+                    clock.at(r.end_time),
+                    "retrain finished",
+                    f"run {rid[:8]} {times[rid]['outcome']}",
+                )
             )
-    if retrains:
-        result.retrain_requested_after_s = clock.at(retrains[0].create_timestamp.timestamp())
     key = dg.AssetKey("model_residuals")
     mats = inst.fetch_materializations(
         dg.AssetRecordsFilter(asset_key=key, asset_partitions=[SITE]), limit=1000
     ).records
-    old_days: list[dict[str, Any]] = []
     for rec in sorted(mats, key=lambda m: m.storage_id):
         md = {k: v.value for k, v in rec.asset_materialization.metadata.items()}
         daily = md.get("daily") or []
-        if md.get("model_version") == old.version and daily:
-            old_days = daily
-            result.changepoint = str(md.get("changepoint_boundary")) if daily else None
+        if md.get("model_version") == old.version and daily:  # the old model's latest days
+            result.residuals = daily
+            cp = md.get("changepoint_boundary")
+            result.changepoint = None if cp in (None, NO_CHANGEPOINT) else str(cp)
         last = daily[-1] if daily else {}
         result.events.append(
-            {
-                "at_s": clock.at(rec.timestamp),
-                "event": "residuals",
-                "detail": f"model {md.get('model_version')}: {last.get('date', '-')} ratio "
+            _row(
+                clock.at(rec.timestamp),
+                "residuals",
+                f"model {md.get('model_version')}: {last.get('date', '-')} ratio "
                 f"{last.get('ratio', '-')}, streak {md.get('streak_days')} of "
                 f"{md.get('days_required')}, boundary {md.get('suggested_boundary')}",
-            }
+            )
         )
-    result.residuals = old_days
-    if result.changepoint and not result.changepoint[:1].isdigit():
-        result.changepoint = None
     obs = inst.fetch_observations(
         dg.AssetRecordsFilter(asset_key=key, asset_partitions=[SITE]), limit=100
     ).records
     for rec in obs:
         md = {k: v.value for k, v in rec.asset_observation.metadata.items()}
         result.events.append(
-            {
-                "at_s": clock.at(rec.timestamp),
-                "event": "boundary observed",
-                "detail": f"{md.get('suggested_boundary')} ({md.get('source')})",
-            }
+            _row(
+                clock.at(rec.timestamp),
+                "boundary observed",
+                f"{md.get('suggested_boundary')} ({md.get('source')})",
+            )
         )
     io = JsonIOManager()
     new = io.value(dg.AssetKey("pimodnn_model"), SITE)
@@ -494,13 +490,13 @@ def _measure(result: Any, inst: Any, batches: list[Any], old: Any, clock: Clock)
         result.production = registry.aliases(mlflow, f"{SITE}-pimodnn").get("production")
         result.old_mae_c, result.new_mae_c = _test_mae(io, [old, new])
         result.events.append(
-            {
-                "at_s": clock.at(),
-                "event": "new model version",
-                "detail": f"{new.version} (production: {result.production}); on the new "
-                f"regime's test days MAE {result.new_mae_c:.3f} °C against the old "
-                f"model's {result.old_mae_c:.3f} °C",
-            }
+            _row(
+                clock.at(),
+                "new model version",
+                f"{new.version} (production: {result.production}); on the new regime's test "
+                f"days MAE {result.new_mae_c:.3f} °C against the old model's "
+                f"{result.old_mae_c:.3f} °C",
+            )
         )
 
 
@@ -514,17 +510,12 @@ def _test_mae(io: Any, refs: list[Any]) -> list[float]:
 
     spans = io.value(dg.AssetKey("regime_windows"), SITE).spans
     clean = clean_frame(io.value(dg.AssetKey("clean_15min"), SITE))
-    return [
-        round(
-            float(
-                evaluate_full(load_bundle(r.bundle_dir), clean, spans, jacobian=False).metrics[
-                    "mae_c"
-                ]
-            ),
-            4,
-        )
-        for r in refs
-    ]
+
+    def mae(ref: Any) -> float:
+        ev = evaluate_full(load_bundle(ref.bundle_dir), clean, spans, jacobian=False)
+        return round(float(ev.metrics["mae_c"]), 4)
+
+    return [mae(r) for r in refs]
 
 
 def _report(result: Any, args: argparse.Namespace) -> None:

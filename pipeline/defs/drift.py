@@ -28,6 +28,7 @@ from pipeline.trends.clean_table import CleanTable
 
 # what the metadata says while no streak has suggested a boundary (an empty cell reads as a bug)
 NO_BOUNDARY = "none (no drift streak)"
+NO_CHANGEPOINT = "none (too few days)"
 
 
 @dg.asset(
@@ -89,7 +90,7 @@ def model_residuals(
             "streak_days": rep.streak_days,
             "suggested_boundary": rep.suggested_boundary or NO_BOUNDARY,
             # ruptures' one break of the daily MAE, shown beside the streak rule's boundary
-            "changepoint_boundary": rep.extra.get("changepoint_boundary") or "none (too few days)",
+            "changepoint_boundary": rep.extra.get("changepoint_boundary") or NO_CHANGEPOINT,
             "days_since_boundary": rep.days_since_boundary,
             # the drift sensor reads these three (the site's [drift] settings)
             "days_required": rep.days_required,
@@ -113,10 +114,11 @@ retrain_job = dg.define_asset_job(
 
 # The zone model alone ([drift] retrain = "model"): a site that runs no controller chain, or one
 # whose operator wants the model first and the agent on demand.
-MODEL_RETRAIN = ("regime_windows", "pimodnn_tuning", "pimodnn_model", "consistency_report")
 model_retrain_job = dg.define_asset_job(
     "model_retrain_job",
-    selection=dg.AssetSelection.assets(*MODEL_RETRAIN, "model_residuals"),
+    selection=dg.AssetSelection.assets(
+        "regime_windows", "pimodnn_tuning", "pimodnn_model", "consistency_report", "model_residuals"
+    ),
     executor_def=dg.in_process_executor,
     description="Retrain the zone model only: regime windows, tuning, fit, consistency report "
     "(production if it passes), fresh residuals. The drift sensor requests it for sites with "

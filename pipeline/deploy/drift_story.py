@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import datetime as dt
 import re
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -155,8 +155,6 @@ class StoryResult:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        from dataclasses import asdict
-
         return asdict(self) | {
             "boundary_error_days": self.boundary_error_days,
             "mae_ratio": self.mae_ratio,
