@@ -134,6 +134,17 @@ RULES = [
     Rule("consistency/ does not import the study", ("consistency",), ("pipeline.study",)),
     Rule("deploy/ never imports the simulator", ("deploy",), ("pipeline.virtual_site",)),
     Rule(
+        "bms/ runs a bundle with numpy and onnxruntime: no torch, RL stack, MLflow or model code",
+        ("bms",),
+        ("torch", "stable_baselines3", "gymnasium", "mlflow", "pipeline.modnn", "pipeline.control"),
+    ),
+    Rule(
+        "in bms/ only the virtual BMS imports the simulator",
+        ("bms",),
+        ("pipeline.virtual_site",),
+        except_modules=("pipeline.bms.virtual_device",),
+    ),
+    Rule(
         "in control/ only the closed-loop evaluation imports the simulator",
         ("control",),
         ("pipeline.virtual_site",),

@@ -27,6 +27,7 @@ COMMANDS = (
     "train_agent",
     "evaluate_controller",
     "act",
+    "serve",
     "registry",
     "demo",
     "fleet",

@@ -84,6 +84,160 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--json", type=Path, metavar="PATH", help="write the report as JSON here")
     p.add_argument("--truth", type=Path, metavar="PATH", help="also write the ground truth parquet")
     p.set_defaults(func=run)
+    add_serve_bacnet(site_sub)
+
+
+def add_serve_bacnet(site_sub: Any) -> None:
+    from pipeline.virtual_site.simulate import SITE_FILE
+
+    p = site_sub.add_parser(
+        "serve-bacnet",
+        help="run the virtual site as a BACnet/IP device on loopback (the virtual BMS)",
+        description="Run the EnergyPlus virtual office as a BACnet/IP device in accelerated "
+        "time: the objects of the site file's [bacnet] table, its own Guideline 36 at "
+        "priority 16, a watchdog on the heartbeat, and injected faults. Prints one line when "
+        "it answers, one per simulated hour, and its KPIs at the end.",
+    )
+    p.add_argument(
+        "--site",
+        type=Path,
+        default=SITE_FILE,
+        help="site file with [bacnet] (default: the virtual office)",
+    )
+    p.add_argument(
+        "--start",
+        type=_date,
+        default=dt.date(2025, 8, 7),
+        metavar="DATE",
+        help="first simulated day (default 2025-08-07, the demo's first test day)",
+    )
+    p.add_argument(
+        "--days", type=whole_days, default=2, metavar="N", help="days to run (default 2)"
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=900.0,
+        metavar="X",
+        help="simulated seconds per wall second (default 900: one 15-min step a second)",
+    )
+    p.add_argument("--weather", default="dulles", metavar="NAME", help="TMY3 file (default dulles)")
+    p.add_argument(
+        "--regime-change",
+        type=_date_or_none,
+        default=dt.date(2025, 7, 1),
+        metavar="DATE",
+        help="heat lamps replace the occupants from DATE (default "
+        "2025-07-01, as the demo's site; 'none' for no change)",
+    )
+    p.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        help="where the device answers (default: [bacnet] device_address)",
+    )
+    p.add_argument(
+        "--watchdog-steps",
+        type=int,
+        default=2,
+        metavar="N",
+        help="steps without a heartbeat before the supervisor's priorities are "
+        "released (default 2)",
+    )
+    p.add_argument(
+        "--wait-for-supervisor",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="hold the first step until a supervisor's heartbeat arrives, at most "
+        "S seconds (default 0: start at once)",
+    )
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND:START:COUNT[:ARG]",
+        help="inject a fault on steps START..START+COUNT-1: silent (no answers), "
+        "garbage:..:ROLE (reads NaN), range:..:ROLE (out of range), slow:..:MS; "
+        "repeatable",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="write truth.parquet, writes.parquet and summary.json here",
+    )
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON here")
+    p.set_defaults(func=run_serve_bacnet)
+
+
+def run_serve_bacnet(args: argparse.Namespace) -> int:
+    import sys
+
+    from pipeline.bms.virtual_device import (
+        Fault,
+        VirtualBmsError,
+        VirtualBmsOptions,
+        serve_virtual_bms,
+    )
+    from pipeline.cli import UsageError
+    from pipeline.site.config import load_site
+    from pipeline.virtual_site.engine import EnergyPlusError
+    from pipeline.virtual_site.weather import resolve
+
+    site = load_site(args.site)
+    try:
+        resolve(args.weather)
+        faults = [Fault.parse(f) for f in args.fault]
+        if args.watchdog_steps < 1:
+            raise VirtualBmsError(f"--watchdog-steps: at least 1, got {args.watchdog_steps}")
+        options = VirtualBmsOptions(
+            start=args.start,
+            days=args.days,
+            speed=args.speed,
+            weather=args.weather,
+            regime_change=args.regime_change,
+            address=args.address,
+            watchdog_steps=args.watchdog_steps,
+            wait_for_supervisor_s=args.wait_for_supervisor,
+            faults=faults,
+        )
+    except (ValueError, VirtualBmsError) as e:
+        raise UsageError(str(e)) from e
+
+    def ready(bms: Any, n_steps: int) -> None:
+        print(
+            f"virtual BMS: device {bms.bacnet.device_instance} answers on {bms.address}; "
+            f"{n_steps} steps of {options.step_s:g} s from {args.start}",
+            flush=True,
+        )
+
+    def hour(bms: Any, row: dict[str, Any]) -> None:
+        who = row.get("supply_airflow_priority")
+        print(
+            f"{row['local_time']:%Y-%m-%d %H:%M} zone {row['zone_temp_c']:.2f} degC, supply "
+            f"{row['supply_airflow_m3s']:.3f} m3/s at {row['supply_temp_c']:.1f} degC, "
+            f"commanded at priority {who}",
+            flush=True,
+        )
+
+    try:
+        summary = serve_virtual_bms(site, options, args.out, on_ready=ready, on_hour=hour)
+    except VirtualBmsError as e:
+        raise UsageError(str(e)) from e
+    except EnergyPlusError as e:
+        raise UsageError(str(e).splitlines()[0] + " (see the EnergyPlus error file)") from e
+    k = summary["kpis"]
+    sup = summary["supervised_steps"]
+    print(
+        f"virtual BMS: {summary['steps']} steps, supervised {max(sup.values(), default=0)}; "
+        f"electric {k.get('electric_kwh')} kWh, coil {k.get('coil_energy_kwh')} kWh, "
+        f"violation {k.get('comfort_violation_ch_per_day')} degC*h/day",
+        file=sys.stdout,
+    )
+    if args.json:
+        write_json(args.json, summary)
+        print(f"wrote {args.json}")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:

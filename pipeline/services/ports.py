@@ -25,18 +25,35 @@ def is_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
-def listeners(port: int) -> set[int]:
-    """The pids with a listening TCP socket on `port` (any address), from /proc (Linux;
-    elsewhere, or without the right to look, an empty set)."""
+def is_free_udp(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port nobody holds now (the kernel's choice)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def listeners(port: int, proto: str = "tcp") -> set[int]:
+    """The pids with a listening TCP socket (or a bound UDP one) on `port` (any address),
+    from /proc (Linux; elsewhere, or without the right to look, an empty set)."""
     inodes = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+    for table in (f"/proc/net/{proto}", f"/proc/net/{proto}6"):
         try:
             lines = Path(table).read_text().splitlines()[1:]
         except OSError:
             continue
         for line in lines:
             f = line.split()
-            if len(f) > 9 and f[3] == LISTEN and int(f[1].rsplit(":", 1)[1], 16) == port:
+            bound = f[3] == LISTEN if proto == "tcp" else True
+            if len(f) > 9 and bound and int(f[1].rsplit(":", 1)[1], 16) == port:
                 inodes.add(f[9])
     if not inodes:
         return set()
@@ -63,8 +80,8 @@ def describe(pid: int) -> str:
     return f"pid {pid} ({' '.join(cmd.split())[:80]})"
 
 
-def holder(port: int) -> str:
-    pids = sorted(listeners(port))
+def holder(port: int, proto: str = "tcp") -> str:
+    pids = sorted(listeners(port, proto))
     return ", ".join(describe(p) for p in pids) if pids else "another process"
 
 
@@ -74,6 +91,15 @@ def require_free(port: int, what: str, setting: str, host: str = "127.0.0.1") ->
         raise PortInUse(
             f"port {port} ({what}) is in use by {holder(port)}: stop it, or set {setting} "
             "to a free port"
+        )
+
+
+def require_free_udp(port: int, what: str, setting: str, host: str = "127.0.0.1") -> None:
+    """The same for a UDP port (BACnet/IP)."""
+    if not is_free_udp(port, host):
+        raise PortInUse(
+            f"UDP port {port} on {host} ({what}) is in use by {holder(port, 'udp')}: stop it, "
+            f"or set {setting} to a free port"
         )
 
 

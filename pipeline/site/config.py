@@ -97,6 +97,12 @@ class TrendsFormat(_Strict):
         return t.replace(tzinfo=dt.UTC) if t.tzinfo is None else t.astimezone(dt.UTC)
 
 
+def _known_unit(v: str) -> str:
+    if v not in UNIT_QUANTITY:
+        raise ValueError(f"unknown unit {v!r} (expected one of {', '.join(sorted(UNIT_QUANTITY))})")
+    return v
+
+
 class PointSpec(_Strict):
     """One role's point in the exports (`[points.ROLE]`, or `ROLE = { column = ..., unit = ... }`)."""
 
@@ -115,11 +121,7 @@ class PointSpec(_Strict):
     @field_validator("unit")
     @classmethod
     def _known_unit(cls, v: str) -> str:
-        if v not in UNIT_QUANTITY:
-            raise ValueError(
-                f"unknown unit {v!r} (expected one of {', '.join(sorted(UNIT_QUANTITY))})"
-            )
-        return v
+        return _known_unit(v)
 
 
 class Regime(_Strict):
@@ -364,6 +366,118 @@ class DriftSettings(_Strict):
     consistency report, residuals)"""
 
 
+_OBJECT_ID = r"^[a-z][a-z-]*,[0-9]{1,7}$"
+BACNET_READ_ROLES = ("zone_temp", "outdoor_temp", "solar", "occupancy")
+BACNET_COMMAND_ROLES = ("supply_airflow", "outdoor_airflow", "supply_temp")
+
+
+class BacnetPoint(_Strict):
+    """One point the controller reads (`[bacnet.points.ROLE]`)."""
+
+    object: str = Field(pattern=_OBJECT_ID)
+    """the BACnet object, `type,instance` as BACnet names it, e.g. `analog-input,1`"""
+    property: str = Field(default="present-value", pattern=r"^[a-z][a-z-]*$")
+    """the property read"""
+    unit: str
+    """the unit the device reports the value in; checked against the object's `units`
+    property when `thermopilot serve` starts"""
+
+    @field_validator("unit")
+    @classmethod
+    def _known_unit(cls, v: str) -> str:
+        return _known_unit(v)
+
+
+class BacnetCommand(_Strict):
+    """One command the controller writes (`[bacnet.commands.ROLE]`): a commandable object
+    whose priority array the BMS's own sequence also writes, at a lower priority."""
+
+    object: str = Field(pattern=_OBJECT_ID)
+    """the commandable BACnet object, e.g. `analog-value,1`"""
+    unit: str
+    """the unit the object takes"""
+    priority: int = Field(default=13, ge=1, le=16)
+    """the priority-array slot written (13, the default, sits above a BMS programme's 16 and
+    below life safety and manual operator overrides, 1-8); relinquishing writes NULL there"""
+
+    @field_validator("unit")
+    @classmethod
+    def _known_unit(cls, v: str) -> str:
+        return _known_unit(v)
+
+
+class BacnetSettings(_Strict):
+    """`thermopilot serve` on the wire (`[bacnet]`): the BMS device, the points the bundle
+    reads, the three commands it writes, a heartbeat and the watchdog's limits. Absent: the
+    site is not served over BACnet."""
+
+    device_address: str = Field(pattern=r"^[0-9]{1,3}(\.[0-9]{1,3}){3}(:[0-9]{1,5})?$")
+    """the device's BACnet/IP address, `host:port` (port 47808 when absent)"""
+    device_instance: int = Field(ge=0, le=4_194_302)
+    """the device object's instance number"""
+    local_address: str = Field(
+        default="127.0.0.1", pattern=r"^[0-9]{1,3}(\.[0-9]{1,3}){3}(:[0-9]{1,5})?$"
+    )
+    """the controller's own address; without a port, a free one is chosen"""
+    points: dict[str, BacnetPoint]
+    """`[bacnet.points]`: role -> point, every role the bundle reads (zone_temp,
+    outdoor_temp, solar, occupancy)"""
+    commands: dict[str, BacnetCommand]
+    """`[bacnet.commands]`: supply_airflow, outdoor_airflow and supply_temp"""
+    heartbeat: str = Field(pattern=_OBJECT_ID)
+    """a writable object the controller counts up every step; the BMS's watchdog releases the
+    supervisory priority when it stops moving"""
+    timeout_s: float = Field(default=2.0, gt=0, le=60)
+    """how long one read or write may take before it counts as failed [s]"""
+    poll_s: float = Field(default=1.0, gt=0, le=900)
+    """how often the device's clock is read to find the next 15-minute step [s]; a poll that
+    fails counts as a failed read"""
+    failed_reads: int = Field(default=3, ge=1, le=1000)
+    """failed reads in a row after which every command is relinquished"""
+    fallback_minutes: float = Field(default=60.0, ge=0, le=1440)
+    """the shield's fallback may decide this long (device time) before every command is
+    relinquished, so the BMS's own sequence runs instead of the bundle's copy of it"""
+
+    @model_validator(mode="after")
+    def _complete(self) -> BacnetSettings:
+        for role in self.points:
+            if role not in BACNET_READ_ROLES:
+                raise ValueError(
+                    f"points.{role}: not a role the bundle reads "
+                    f"(expected {', '.join(BACNET_READ_ROLES)})"
+                )
+        missing = [r for r in BACNET_READ_ROLES if r not in self.points]
+        if missing:
+            raise ValueError(f"points: missing role(s) {', '.join(missing)}")
+        for role in self.commands:
+            if role not in BACNET_COMMAND_ROLES:
+                raise ValueError(
+                    f"commands.{role}: not a command (expected {', '.join(BACNET_COMMAND_ROLES)})"
+                )
+        missing = [r for r in BACNET_COMMAND_ROLES if r not in self.commands]
+        if missing:
+            raise ValueError(f"commands: missing command(s) {', '.join(missing)}")
+        units = {r: p.unit for r, p in self.points.items()}
+        units |= {r: c.unit for r, c in self.commands.items()}
+        for role, unit in units.items():
+            want, got = ROLE_QUANTITY[role], UNIT_QUANTITY[unit]
+            if want != got:
+                table = "points" if role in self.points else "commands"
+                raise ValueError(
+                    f"{table}.{role}.unit: {unit!r} is a {got} unit, but {role} is a {want}"
+                )
+        objects = [p.object for p in self.points.values()]
+        objects += [c.object for c in self.commands.values()] + [self.heartbeat]
+        dup = sorted({o for o in objects if objects.count(o) > 1})
+        if dup:
+            raise ValueError(f"{dup[0]} is mapped twice (an object plays one part)")
+        for addr in (self.device_address, self.local_address):
+            host, _, port = addr.partition(":")
+            if any(int(x) > 255 for x in host.split(".")) or (port and not 0 < int(port) < 65536):
+                raise ValueError(f"{addr!r} is not an IPv4 address with an optional port")
+        return self
+
+
 class SiteConfig(_Strict):
     """A site file: one building, one TOML file in `sites/`."""
 
@@ -396,6 +510,8 @@ class SiteConfig(_Strict):
     """`[deploy]`: the registry gate's closed-loop bar"""
     drift: DriftSettings = DriftSettings()
     """`[drift]`: when residuals ask for a retrain"""
+    bacnet: BacnetSettings | None = None
+    """`[bacnet]`: the BMS device `thermopilot serve` talks to (absent: not served)"""
     source_path: str | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")

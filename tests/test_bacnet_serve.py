@@ -1,0 +1,419 @@
+"""`thermopilot serve` against the virtual BMS, both real processes on loopback (bacpypes3 on
+UDP, EnergyPlus behind the device): the loop matches the in-process loop, and each fault
+ends as the rules say. Every wait is bounded; every port is one nobody held."""
+
+from __future__ import annotations
+
+import asyncio
+import datetime as dt
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.bms.client import BacnetClient
+from pipeline.services.ports import free_udp_port
+from pipeline.site.config import SiteFileError, load_site
+from tests.bacnet_bench import (
+    SITE_FILE,
+    decisions,
+    run_serve,
+    site_file,
+    start_bms,
+    start_serve,
+    steps_logged,
+    wait_for,
+)
+from tests.control_fixtures import small_bundle
+from tests.processes import stop_group
+
+START = dt.date(2025, 8, 7)
+FAST = {"poll_s": 0.02, "timeout_s": 0.1}  # the serve side at a 0.1-1 s step
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return small_bundle(tmp_path_factory.mktemp("bacnet") / "current")
+
+
+def priority_arrays(port: int) -> dict[str, list[float | None]]:
+    async def read() -> dict[str, list[float | None]]:
+        client = BacnetClient(f"127.0.0.1:{free_udp_port()}", timeout_s=2.0)
+        await client.start()
+        try:
+            return {
+                obj: await client.priority_array(f"127.0.0.1:{port}", obj)
+                for obj in ("analog-value,1", "analog-value,2", "analog-value,3")
+            }
+        finally:
+            client.close()
+
+    return asyncio.run(read())
+
+
+# ---- the site file's [bacnet] table ------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            ('device_address = "127.0.0.1:47808"', 'device_address = "localhost"'),
+            "bacnet.device_address",
+        ),
+        (("commands.supply_temp     = ", "# "), "bacnet: commands: missing command(s) supply_temp"),
+        (
+            (
+                '{ object = "analog-value,3", unit = "degF" }',
+                '{ object = "analog-value,3", unit = "cfm" }',
+            ),
+            "commands.supply_temp.unit: 'cfm' is a airflow unit, but supply_temp is a temperature",
+        ),
+        (
+            (
+                '{ object = "analog-value,2", unit = "cfm" }',
+                '{ object = "analog-value,1", unit = "cfm" }',
+            ),
+            "analog-value,1 is mapped twice",
+        ),
+        (
+            ('{ object = "analog-input,4"', '{ object = "analog input 4"'),
+            "bacnet.points.occupancy.object",
+        ),
+        (
+            (
+                'commands.supply_airflow  = { object = "analog-value,1", unit = "cfm" }',
+                'commands.supply_airflow  = { object = "analog-value,1", unit = "cfm", priority = 17 }',
+            ),
+            "bacnet.commands.supply_airflow.priority",
+        ),
+    ],
+)
+def test_a_bad_bacnet_table_is_one_line_naming_the_key(
+    tmp_path: Path, edit: tuple[str, str], message: str
+) -> None:
+    text = SITE_FILE.read_text(encoding="utf-8")
+    assert edit[0] in text
+    path = tmp_path / "site.toml"
+    path.write_text(text.replace(edit[0], edit[1], 1), encoding="utf-8")
+    with pytest.raises(SiteFileError) as e:
+        load_site(path)
+    assert str(e.value).startswith(f"{path}: ") and message in str(e.value)
+    assert "\n" not in str(e.value)
+
+
+# ---- the closed loop over BACnet ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def loop_over_bacnet(bundle: Path, tmp_path_factory: pytest.TempPathFactory):
+    """One day of the virtual site supervised over BACnet at 0.25 s a step, serve stopped with
+    SIGTERM once the device has run its last step."""
+    folder = tmp_path_factory.mktemp("loop")
+    port = free_udp_port()
+    site = site_file(folder, port, **FAST)
+    bms = start_bms(folder, site, port, 0.25, "--wait-for-supervisor", "60", "--start", str(START))
+    serve = start_serve(folder, bundle, site, "--quiet")
+    try:
+        summary = bms.wait(timeout_s=240)
+    finally:
+        stop_group(serve)
+        stop_group(bms.proc)
+    return folder, bms, summary, serve.returncode
+
+
+def test_the_loop_over_bacnet_matches_the_in_process_loop(loop_over_bacnet, bundle) -> None:
+    from pipeline.bms.bundle_loop import BundleController
+    from pipeline.deploy.runtime import load_controller
+    from pipeline.virtual_site.gains import GainsConfig, OfficeGains
+    from pipeline.virtual_site.report import site_report
+    from pipeline.virtual_site.simulate import run_closed_loop
+
+    folder, bms, summary, serve_rc = loop_over_bacnet
+    assert serve_rc == 0
+    site = load_site(SITE_FILE)
+    # the peer rounds readings and commands to float32, as BACnet's REAL does: the loops then
+    # differ by the network alone (a barely trained policy near the comfort guard's band turns
+    # a float32 rounding into another decision; the bench reports the plain peer too)
+    truth = run_closed_loop(
+        BundleController(load_controller(bundle), wire_precision=True),
+        start=START,
+        days=1,
+        weather="dulles",
+        gains=OfficeGains(GainsConfig(regime_change=dt.date(2025, 7, 1)), seed=0),
+        comfort=site.comfort,
+        limits=site.actuators,
+    )
+    peer = site_report(truth, tariff=site.tariff)
+    wire = summary["kpis"]
+    # every step was the supervisor's (priority 13), none the BMS's own
+    assert summary["supervised_steps"] == dict.fromkeys(
+        ("supply_airflow", "outdoor_airflow", "supply_temp"), 96
+    )
+    for key in ("electric_kwh", "coil_energy_kwh"):
+        assert wire[key] == pytest.approx(peer[key], rel=0.02), key
+    # 0.01 degC*h/day absolute: the in-process violation can be 0, where 2 % means nothing
+    assert wire["comfort_violation_ch_per_day"] == pytest.approx(
+        peer["comfort_violation_ch_per_day"], rel=0.02, abs=0.01
+    )
+    # and step by step, the same zone and the same commands
+    wire_truth = bms.truth()
+    for col in ("zone_temp_c", "supply_airflow_m3s", "outdoor_airflow_m3s", "supply_temp_c"):
+        assert np.abs(wire_truth[col] - truth[col]).max() < 1e-4, col
+    log = decisions(folder)
+    steps = log[log["event"] == "step"]
+    assert len(steps) == 96 and steps["wrote"].all()
+    assert set(log["event"]) >= {"step", "relinquish", "stop"}
+
+
+def test_the_decision_log_lands_as_trends_and_is_ingested(loop_over_bacnet, tmp_path) -> None:
+    import json
+
+    folder, *_ = loop_over_bacnet
+    landing = folder / "state" / "landing" / "virtual-office"
+    (export,) = sorted(landing.glob("serve_virtual-office_*.csv"))
+    lines = export.read_text().splitlines()
+    assert lines[0] == "timestamp,point,value"
+    # 96 steps x 7 points (4 read, 3 commands in force); the site maps no mixed_temp here
+    assert len(lines) - 1 == 96 * 7
+    out = tmp_path / "ingest.json"
+    run = subprocess.run(
+        [
+            str(Path(os.sys.executable).with_name("thermopilot")),
+            "ingest",
+            "--site",
+            str(SITE_FILE),
+            str(export),
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "THERMOPILOT_STATE": str(tmp_path / "state")},
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    (f,) = json.loads(out.read_text())["files"]
+    assert f["rows_in"] == len(lines) - 1  # the file's own count, not the code's
+    assert f["rows_kept"] + f["rows_quarantined"] == f["rows_in"]
+    assert f["rows_kept"] == len(lines) - 1
+
+
+# ---- faults ------------------------------------------------------------------------------
+
+
+def test_a_silent_device_is_relinquished_and_the_bms_takes_over(bundle, tmp_path) -> None:
+    step_s, silent_from, silent_for, k = 0.15, 40, 12, 3
+    port = free_udp_port()
+    site = site_file(tmp_path, port, failed_reads=k, **FAST)
+    bms = start_bms(
+        tmp_path,
+        site,
+        port,
+        step_s,
+        "--wait-for-supervisor",
+        "60",
+        "--fault",
+        f"silent:{silent_from}:{silent_for}",
+        "--watchdog-steps",
+        "2",
+    )
+    serve = start_serve(tmp_path, bundle, site, "--quiet")
+    try:
+        wait_for(lambda: steps_logged(tmp_path) >= silent_from + silent_for + 8, 120, "serve")
+    finally:
+        stop_group(serve)
+        bms.stop()
+    log = decisions(tmp_path)
+    failed = log[log["event"] == "read_failed"]
+    gone = log[
+        (log["event"] == "relinquish") & log["reasons"].fillna("").str.contains("failed reads")
+    ]
+    assert len(gone) == 1 and len(failed) >= k
+    # relinquished within K polls of the first failure, so within K steps
+    first_failure = failed["wall_utc"].iloc[0]
+    assert (gone["wall_utc"].iloc[0] - first_failure).total_seconds() <= k * step_s + 0.5
+    assert log["event"].eq("resume").any()  # and it came back when the device did
+    truth = bms.truth()
+    quiet = truth.iloc[silent_from + 2 : silent_from + silent_for]  # after the watchdog
+    assert (quiet["supply_airflow_priority"] == 16).all()  # the BMS's own G36 in charge
+    before = truth.iloc[10:silent_from]
+    assert (before["supply_airflow_priority"] == 13).all()
+    after = truth.iloc[silent_from + silent_for + 2 : silent_from + silent_for + 6]
+    assert (after["supply_airflow_priority"] == 13).all()  # the supervisor is back
+    # the site stays in comfort under its own sequence
+    violation = np.maximum(quiet["low_c"] - quiet["zone_temp_c"], 0) + np.maximum(
+        quiet["zone_temp_c"] - quiet["high_c"], 0
+    )
+    assert violation.max() <= 0.2
+
+
+def test_a_garbage_or_out_of_range_point_falls_back_for_that_step(bundle, tmp_path) -> None:
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(
+        tmp_path,
+        site,
+        port,
+        0.15,
+        "--wait-for-supervisor",
+        "60",
+        "--fault",
+        "garbage:5:1:zone_temp",
+        "--fault",
+        "range:8:1:outdoor_temp",
+    )
+    try:
+        run = run_serve(tmp_path, bundle, site, "--steps", "12", "--quiet")
+    finally:
+        bms.stop()
+    assert run.returncode == 0, run.stderr
+    steps = decisions(tmp_path).query("event == 'step'").reset_index(drop=True)
+    assert len(steps) == 12
+    minutes = (steps["device_time"] - steps["device_time"].iloc[0]).dt.total_seconds() / 60
+    assert list(minutes) == [15.0 * i for i in range(12)]  # one decision per step, none missed
+    fell = steps[steps["decided_by"] == "fallback"]
+    assert list(fell.index) == [5, 8]
+    assert "zone_temp: not finite" in fell.loc[5, "reasons"]
+    assert "outdoor_temp: 176 degF outside the plausible range" in fell.loc[8, "reasons"]
+    assert steps.drop(index=[5, 8])["decided_by"].isin(["policy", "comfort_guard"]).all()
+    assert steps["wrote"].all()  # a one-step fallback is written (the shield's G36)
+
+
+def test_sigterm_relinquishes_every_command_and_a_second_serve_is_refused(bundle, tmp_path) -> None:
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(tmp_path, site, port, 0.3)
+    serve = start_serve(tmp_path, bundle, site, "--quiet")
+    try:
+        wait_for(lambda: steps_logged(tmp_path) >= 3, 120, "three steps")
+        held = priority_arrays(port)
+        assert all(slots[12] is not None for slots in held.values())  # ours, at 13
+        second = run_serve(tmp_path, bundle, site, "--steps", "1")
+        assert second.returncode == 2
+        (line,) = second.stderr.strip().splitlines()
+        assert line.startswith("thermopilot serve: error: another thermopilot serve (pid ")
+        assert f"supervises device 1001 at 127.0.0.1:{port}" in line
+        os.killpg(serve.pid, signal.SIGTERM)
+        assert serve.wait(timeout=30) == 0
+        after = priority_arrays(port)
+    finally:
+        stop_group(serve)
+        bms.stop()
+    assert all(slots[12] is None for slots in after.values())  # relinquished at 13
+    assert all(slots[15] is not None for slots in after.values())  # the BMS's G36 at 16
+    log = decisions(tmp_path)
+    last = log[log["event"] == "relinquish"].iloc[-1]
+    assert "shutdown" in last["reasons"] and last["wrote"]
+
+
+def test_a_restart_never_writes_a_step_twice_and_a_dry_run_writes_nothing(bundle, tmp_path) -> None:
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(tmp_path, site, port, 15.0)  # long steps: the restart lands in the same one
+    try:
+        first = run_serve(tmp_path, bundle, site, "--steps", "1", "--quiet")
+        second = run_serve(tmp_path, bundle, site, "--steps", "1", "--quiet")
+        dry = run_serve(
+            tmp_path,
+            bundle,
+            site,
+            "--steps",
+            "1",
+            "--dry-run",
+            "--log",
+            str(tmp_path / "dry.duckdb"),
+        )
+    finally:
+        bms.stop()
+    assert (first.returncode, second.returncode, dry.returncode) == (0, 0, 0), second.stderr
+    log = decisions(tmp_path)
+    steps = log[log["event"] == "step"]
+    assert len(steps) == 2 and steps["device_time"].is_unique
+    assert log["event"].eq("skip").sum() == 1  # the second run found its step decided
+    writes = bms.writes()
+    commands = writes[(writes["priority"] == 13) & writes["value"].notna()]
+    assert len(commands) == 6  # 3 commands x 2 steps
+    assert commands.groupby(["step", "object"]).size().max() == 1  # never the same step twice
+    # the dry run decided a step and wrote nothing: every write the device saw is accounted
+    # for by the two real runs (3 commands + heartbeat each, and 3 NULLs at each shutdown)
+    assert len(writes) == 2 * (4 + 3)
+    assert "dry run: nothing written" in dry.stdout
+
+
+# ---- refusals ----------------------------------------------------------------------------
+
+
+def test_a_bundle_that_cannot_load_is_refused_and_relinquishes(bundle, tmp_path) -> None:
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(bundle, broken)
+    (broken / "bundle.json").write_text("{}")
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(tmp_path, site, port, 1.0)
+    try:
+        run = run_serve(tmp_path, broken, site)
+    finally:
+        bms.stop()
+    assert run.returncode == 2
+    (line,) = run.stderr.strip().splitlines()
+    assert line.startswith("thermopilot serve: error: ") and "checksum mismatch" in line
+    writes = bms.writes()
+    assert len(writes) == 3 and writes["value"].isna().all() and (writes["priority"] == 13).all()
+
+
+def test_a_unit_the_device_contradicts_is_refused_before_any_write(bundle, tmp_path) -> None:
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(tmp_path, site, port, 1.0)
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text(
+        site.read_text().replace(
+            'points.zone_temp    = { object = "analog-input,1", unit = "degF" }',
+            'points.zone_temp    = { object = "analog-input,1", unit = "degC" }',
+        )
+    )
+    try:
+        run = run_serve(tmp_path, bundle, wrong, "--steps", "1")
+    finally:
+        bms.stop()
+    assert run.returncode == 2
+    (line,) = run.stderr.strip().splitlines()
+    assert "[bacnet] points.zone_temp.unit is 'degC', but analog-input,1 on the device" in line
+    writes = bms.writes()
+    assert writes["value"].notna().sum() == 0  # nothing commanded (only the shutdown NULLs)
+
+
+def test_the_virtual_bms_alone_is_guideline_36_with_its_economizer(tmp_path) -> None:
+    """With nobody supervising, the device's plant runs its own G36 at priority 16: the same
+    KPIs as the in-process baseline of record on the same day."""
+    from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
+    from pipeline.virtual_site.gains import GainsConfig, OfficeGains
+    from pipeline.virtual_site.report import site_report
+    from pipeline.virtual_site.simulate import run_closed_loop
+
+    port = free_udp_port()
+    site_path = site_file(tmp_path, port)
+    summary = start_bms(tmp_path, site_path, port, 0.01).wait(timeout_s=120)
+    site = load_site(SITE_FILE)
+    truth = run_closed_loop(
+        Guideline36Baseline(
+            BaselineSettings(comfort=site.comfort, limits=site.actuators, economizer=True)
+        ),
+        start=dt.date(2025, 8, 7),
+        days=1,
+        gains=OfficeGains(GainsConfig(regime_change=dt.date(2025, 7, 1)), seed=0),
+        comfort=site.comfort,
+        limits=site.actuators,
+    )
+    peer = site_report(truth, tariff=site.tariff)
+    assert summary["supervised_steps"]["supply_airflow"] == 0
+    for key in ("electric_kwh", "coil_energy_kwh", "comfort_violation_ch_per_day"):
+        assert summary["kpis"][key] == pytest.approx(peer[key], rel=1e-3, abs=1e-3), key
+    assert isinstance(pd.read_parquet(tmp_path / "bms" / "truth.parquet"), pd.DataFrame)
