@@ -10,7 +10,7 @@ STATE ?= $(CURDIR)/state
 export THERMOPILOT_STATE := $(STATE)
 export DAGSTER_HOME := $(STATE)/dagster_home
 
-.PHONY: lock lock-check docs demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui mutation drift-demo
+.PHONY: lock lock-check docs demo test lint typecheck pytest ui validate bench clean-state fleet-demo fleet-ui mutation drift-demo bacnet-demo
 
 # Every package comes from requirements.lock (exact versions and sha256 hashes, dev tools and
 # pip itself included), written from pyproject.toml by `make lock`. The check runs first, with
@@ -53,6 +53,11 @@ demo: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
 # stopped and started again after the fifth daily batch
 drift-demo: $(STAMP)
 	$(BIN)/thermopilot story drift --restart-after 5 --json $(STATE)/story/drift.json --page $(STATE)/story/drift-story.md
+
+# the demo's bundle (run `make demo` first) over BACnet/IP on loopback against the virtual BMS,
+# two simulated days at two steps a second, and the same days in process: latency and KPI gap
+bacnet-demo: $(STAMP)
+	$(BIN)/python benchmarks/bench_serve.py --json $(STATE)/bench_serve.json
 
 # three virtual buildings in different climates, each a partition, on a PostgreSQL cluster
 # (state/postgres, kept) behind Dagster and `mlflow server`; the daemon runs two sites at a time

@@ -36,6 +36,7 @@ nav:
   - Quickstart: quickstart.md
   - Bring your own building: own-building.md
   - Operator's guide: operators.md
+  - Run it on your building (BACnet): serve.md
   - The drift story:
       - A regime change, found and retrained: drift-story.md
       - No change, no retrain: drift-story-no-change.md

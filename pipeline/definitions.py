@@ -11,6 +11,7 @@ from pipeline.defs import (
     jobs,
     model,
     partitions,
+    served,
     sql_assets,
     study,
     virtual_site,
@@ -48,7 +49,12 @@ def defs() -> dg.Definitions:
             fleet.fleet_job,
             fleet.fleet_summary_job,
         ],
-        sensors=[drift.residual_drift_sensor, drift.landing_sensor, partitions.site_files_sensor],
+        sensors=[
+            drift.residual_drift_sensor,
+            drift.landing_sensor,
+            partitions.site_files_sensor,
+            served.served_site_sensor,
+        ],
         schedules=[drift.weekly_retrain],
         resources=resources(),
     )

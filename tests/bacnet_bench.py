@@ -47,7 +47,10 @@ class Bms:
         return json.loads((self.out / "summary.json").read_text())
 
     def truth(self) -> pd.DataFrame:
-        return pd.read_parquet(self.out / "truth.parquet")
+        """The device's 15-minute ground truth, with the local times the report needs."""
+        truth = pd.read_parquet(self.out / "truth.parquet")
+        local = truth["ts_utc"].dt.tz_convert("America/New_York")
+        return truth.assign(local_time=list(local))
 
     def writes(self) -> pd.DataFrame:
         return pd.read_parquet(self.out / "writes.parquet")

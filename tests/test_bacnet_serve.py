@@ -417,3 +417,34 @@ def test_the_virtual_bms_alone_is_guideline_36_with_its_economizer(tmp_path) -> 
     for key in ("electric_kwh", "coil_energy_kwh", "comfort_violation_ch_per_day"):
         assert summary["kpis"][key] == pytest.approx(peer[key], rel=1e-3, abs=1e-3), key
     assert isinstance(pd.read_parquet(tmp_path / "bms" / "truth.parquet"), pd.DataFrame)
+
+
+def test_the_served_site_sensor_shows_the_heartbeat_and_the_policy_share(
+    loop_over_bacnet, monkeypatch
+) -> None:
+    import json
+
+    import dagster as dg
+
+    from pipeline.defs.partitions import register_sites
+    from pipeline.defs.served import served_site_sensor
+
+    folder, *_ = loop_over_bacnet
+    monkeypatch.setenv("THERMOPILOT_STATE", str(folder / "state"))
+    steps = decisions(folder).query("event == 'step'")
+    with dg.instance_for_test() as instance:
+        register_sites(instance, ["virtual-office"])
+        first = served_site_sensor(dg.build_sensor_context(instance=instance))
+        (obs,) = first.asset_events
+        md = {k: v.value for k, v in obs.metadata.items()}
+        assert obs.asset_key == dg.AssetKey("deployable_controller")
+        assert obs.partition == "virtual-office"
+        assert md["steps"] == len(steps) == 96
+        assert md["policy_share"] == pytest.approx(
+            (steps["decided_by"] == "policy").mean(), abs=1e-4
+        )
+        assert json.loads(md["decided_by"]) == steps["decided_by"].value_counts().to_dict()
+        assert md["last_heartbeat"] == float(steps["heartbeat"].iloc[-1]) == 96.0
+        assert md["state"] == "stopped" and md["heartbeat_stale"] is False
+        again = served_site_sensor(dg.build_sensor_context(instance=instance, cursor=first.cursor))
+        assert again.asset_events == []  # nothing new: nothing recorded twice

@@ -184,3 +184,42 @@ def trend_frame(steps: pd.DataFrame, site: SiteConfig) -> pd.DataFrame:
     ]
     long = pd.concat(parts, ignore_index=True).dropna(subset=[t.value_column])
     return long.reset_index(drop=True)
+
+
+HEARTBEAT_STALE_S = 2 * 15 * 60  # two missed steps: the supervisor is gone or stuck
+
+
+def read_status(path: Path) -> dict[str, Any] | None:
+    """A serve's status.json, or None when there is none (or it is being replaced)."""
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def status_metadata(status: dict[str, Any], now: dt.datetime) -> dict[str, Any]:
+    """What the Dagster UI shows of a served site: the last heartbeat and its age, the share
+    of steps the policy decided, whether the commands are relinquished, why it stopped."""
+    last = dt.datetime.fromisoformat(str(status["last_step_wall_utc"]))
+    age = (now - last).total_seconds()
+    stopped = status.get("stopped")
+    return {
+        "state": "stopped"
+        if stopped
+        else ("relinquished" if status.get("relinquished") else "serving"),
+        "last_heartbeat": float(status.get("heartbeat") or 0.0),
+        "last_step_utc": last.isoformat(timespec="seconds"),
+        "heartbeat_age_s": round(age, 1),
+        "heartbeat_stale": bool(not stopped and age > HEARTBEAT_STALE_S),
+        "last_device_time": str(status.get("last_device_time")),
+        "steps": int(status.get("steps") or 0),
+        "policy_share": float(status["policy_share"])
+        if status.get("policy_share") is not None
+        else 0.0,
+        "decided_by": json.dumps(status.get("decided_by") or {}, sort_keys=True),
+        "dry_run": bool(status.get("dry_run")),
+        "device": str(status.get("device")),
+        "run_id": str(status.get("run_id")),
+        "stopped": str(stopped or ""),
+    }

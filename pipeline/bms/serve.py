@@ -168,6 +168,7 @@ class Supervisor:
         if last is not None:
             self.last_slot, self.heartbeat = slot_of(last[0]), last[1]
         self.last_device_time: dt.datetime | None = None
+        self.stopped: str | None = None  # why the loop ended (None while it runs)
 
     # ---- logging ----
     def _record(self, event: str, **row: Any) -> None:
@@ -196,6 +197,7 @@ class Supervisor:
             "last_device_time": self.last_device_time,
             "last_step_wall_utc": dt.datetime.now(dt.UTC),
             "events": dict(self.events),
+            "stopped": self.stopped,
         }
 
     # ---- the wire ----
@@ -292,6 +294,7 @@ class Supervisor:
             if not self.opt.dry_run and (self.commanding or not self.relinquished):
                 await self.relinquish(f"shutdown: {reason}")
             self._record("stop", reasons=[reason])
+            self.stopped = reason
             self._export()
             self.log.write_status(self.status())
         return self.summary(reason)
