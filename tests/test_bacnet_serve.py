@@ -170,10 +170,23 @@ def test_the_loop_over_bacnet_matches_the_in_process_loop(loop_over_bacnet, bund
     assert set(log["event"]) >= {"step", "relinquish", "stop"}
 
 
-def test_the_decision_log_lands_as_trends_and_is_ingested(loop_over_bacnet, tmp_path) -> None:
+def test_the_decision_log_lands_as_trends_and_is_ingested(
+    loop_over_bacnet, tmp_path, monkeypatch
+) -> None:
     import json
 
+    import dagster as dg
+
+    from pipeline.defs.drift import landing_sensor
+    from pipeline.defs.partitions import register_sites
+
     folder, *_ = loop_over_bacnet
+    # the landing sensor sees the export and asks for an ingest run of the site
+    monkeypatch.setenv("THERMOPILOT_STATE", str(folder / "state"))
+    with dg.instance_for_test() as instance:
+        register_sites(instance, ["virtual-office"])
+        (request,) = landing_sensor(dg.build_sensor_context(instance=instance)).run_requests
+        assert request.partition_key == "virtual-office"
     landing = folder / "state" / "landing" / "virtual-office"
     (export,) = sorted(landing.glob("serve_virtual-office_*.csv"))
     lines = export.read_text().splitlines()
@@ -448,3 +461,50 @@ def test_the_served_site_sensor_shows_the_heartbeat_and_the_policy_share(
         assert md["state"] == "stopped" and md["heartbeat_stale"] is False
         again = served_site_sensor(dg.build_sensor_context(instance=instance, cursor=first.cursor))
         assert again.asset_events == []  # nothing new: nothing recorded twice
+
+
+def test_a_device_without_read_property_multiple_is_read_point_by_point(bundle, tmp_path) -> None:
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(tmp_path, site, port, 0.3, "--wait-for-supervisor", "60", "--no-read-multiple")
+    try:
+        run = run_serve(tmp_path, bundle, site, "--steps", "4", "--quiet")
+    finally:
+        bms.stop()
+    assert run.returncode == 0, run.stderr
+    steps = decisions(tmp_path).query("event == 'step'")
+    assert len(steps) == 4 and steps["wrote"].all()
+    assert steps["decided_by"].isin(["policy", "comfort_guard"]).all()
+    assert steps["zone_temp_c"].notna().all()
+    assert (bms.truth()["supply_airflow_priority"].iloc[:3] == 13).all()
+
+
+def test_when_daylight_saving_ends_every_step_is_still_decided(bundle, tmp_path) -> None:
+    """On 2025-11-02 the device's local clock goes from 01:45 back to 01:00: the steps of the
+    repeated hour are new steps, not ones already decided."""
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(
+        tmp_path, site, port, 0.2, "--wait-for-supervisor", "60", "--start", "2025-11-02"
+    )
+    try:
+        run = run_serve(tmp_path, bundle, site, "--steps", "10", "--quiet")
+    finally:
+        bms.stop()
+    assert run.returncode == 0, run.stderr
+    log = decisions(tmp_path)
+    times = [t.strftime("%H:%M") for t in log.query("event == 'step'")["device_time"]]
+    assert times == [
+        "01:00",
+        "01:15",
+        "01:30",
+        "01:45",
+        "01:00",
+        "01:15",
+        "01:30",
+        "01:45",
+        "02:00",
+        "02:15",
+    ]
+    assert log["event"].eq("clock_back").sum() == 1
+    assert (bms.truth()["supply_airflow_priority"].iloc[:9] == 13).all()

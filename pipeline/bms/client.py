@@ -67,6 +67,8 @@ class BacnetClient:
     def __init__(self, local_address: str, timeout_s: float, instance: int = 4_194_000) -> None:
         self.local_address, self.timeout_s, self.instance = local_address, timeout_s, instance
         self.app: Any = None
+        # ReadPropertyMultiple until a device rejects it; then one ReadProperty per value
+        self.multiple = True
 
     async def start(self) -> None:
         from bacpypes3.app import Application
@@ -94,26 +96,36 @@ class BacnetClient:
             return await asyncio.wait_for(coro, self.timeout_s)
         except TimeoutError as e:
             raise BacnetError(f"{what}: no answer in {self.timeout_s:g} s") from e
-        except asyncio.CancelledError:
+        except (asyncio.CancelledError, KeyboardInterrupt, SystemExit):
             raise
-        except Exception as e:  # bacpypes3 raises its own error types for device errors
+        except BaseException as e:  # noqa: BLE001 - a device's Error/Reject/Abort PDU is a
+            # BaseException in bacpypes3 (ErrorRejectAbortNack); its own errors are Exceptions
             raise BacnetError(f"{what}: {type(e).__name__}: {e}") from e
 
     async def read_many(
         self, address: str, specs: list[tuple[str, str]]
     ) -> list[Any | ReadFailure]:
-        """ReadPropertyMultiple of (object, property) pairs: each value, or its failure.
-        A failure of the whole request raises BacnetError."""
-        from bacpypes3.apdu import ErrorType
+        """(object, property) pairs, each value or its failure: one ReadPropertyMultiple where
+        the device allows it, else one ReadProperty each. A failure of the whole request (no
+        answer, an error for the request) raises BacnetError."""
+        from bacpypes3.apdu import ErrorType, RejectPDU
         from bacpypes3.pdu import Address
 
+        if not self.multiple:
+            return await self._read_each(address, specs)
         params: list[Any] = []
         for obj, prop in specs:
             params += [obj, [prop]]
-        got = await self._bounded(
-            f"read of {len(specs)} properties from {address}",
-            self.app.read_property_multiple(Address(address), params),
-        )
+        try:
+            got = await self._bounded(
+                f"read of {len(specs)} properties from {address}",
+                self.app.read_property_multiple(Address(address), params),
+            )
+        except BacnetError as e:
+            if not isinstance(e.__cause__, RejectPDU):
+                raise
+            self.multiple = False  # the device does not serve ReadPropertyMultiple
+            return await self._read_each(address, specs)
         found: dict[tuple[str, str], Any] = {}
         for objid, propid, _index, value in got:
             key = (f"{objid[0]},{objid[1]}", str(propid))
@@ -123,6 +135,27 @@ class BacnetClient:
                 else value
             )
         return [found.get(s, ReadFailure("not in the device's answer")) for s in specs]
+
+    async def _read_each(
+        self, address: str, specs: list[tuple[str, str]]
+    ) -> list[Any | ReadFailure]:
+        from bacpypes3.apdu import ErrorRejectAbortNack
+        from bacpypes3.pdu import Address
+
+        out: list[Any | ReadFailure] = []
+        for obj, prop in specs:
+            try:
+                out.append(
+                    await self._bounded(
+                        f"read of {obj} {prop} from {address}",
+                        self.app.read_property(Address(address), obj, prop),
+                    )
+                )
+            except BacnetError as e:
+                if not isinstance(e.__cause__, ErrorRejectAbortNack):
+                    raise  # no answer: the whole read failed
+                out.append(ReadFailure(str(e.__cause__)))
+        return out
 
     async def read_numbers(
         self, address: str, specs: list[tuple[str, str]]

@@ -75,6 +75,9 @@ def _from_si(value: float, unit: str) -> float:
     return (value - zero) / (one - zero)
 
 
+STEP = dt.timedelta(minutes=STEP_MINUTES)
+
+
 def slot_of(t: dt.datetime) -> dt.datetime:
     """The start of the 15-minute step `t` falls in."""
     return t.replace(minute=t.minute - t.minute % STEP_MINUTES, second=0, microsecond=0)
@@ -280,6 +283,15 @@ class Supervisor:
                     self._say(f"{now:%Y-%m-%d %H:%M} the device answers again")
                     self.failures = 0
                 slot = slot_of(now)
+                if self.last_slot is not None and slot < self.last_slot - STEP:
+                    # the device's clock went back (daylight saving ends, or it was set): the
+                    # step is new, or the commands in force would be held until it catches up
+                    self._record(
+                        "clock_back",
+                        device_time=now,
+                        reasons=[f"the device's clock went back from {self.last_slot}"],
+                    )
+                    self.last_slot = None
                 if self.last_slot is not None and slot <= self.last_slot:
                     if self.steps == 0 and not self.events["skip"]:
                         self._record(

@@ -106,6 +106,7 @@ class VirtualBmsOptions:
     address: str | None = None  # default: the site's [bacnet] device_address
     watchdog_steps: int = 2
     wait_for_supervisor_s: float = 0.0  # hold step 0 until the heartbeat moves (or this long)
+    read_multiple: bool = True  # False: ReadPropertyMultiple is rejected, as old devices do
     faults: list[Fault] = field(default_factory=list)
 
     @property
@@ -125,7 +126,9 @@ def _si(value: float, unit: str) -> float:
 class _Device:
     """The bacpypes3 application and its objects (built inside the running event loop)."""
 
-    def __init__(self, bacnet: BacnetSettings, address: str, on_write: Any) -> None:
+    def __init__(
+        self, bacnet: BacnetSettings, address: str, on_write: Any, multiple: bool = True
+    ) -> None:
         from bacpypes3.app import Application
         from bacpypes3.local.analog import (
             AnalogInputObject,
@@ -168,6 +171,13 @@ class _Device:
                     await asyncio.sleep(sim.delay_s)
                 await super().indication(apdu)
 
+            async def do_ReadPropertyMultipleRequest(self, apdu: Any) -> None:  # noqa: N802
+                if not sim.multiple:  # an older device: the service is rejected
+                    from bacpypes3.errors import UnrecognizedService
+
+                    raise UnrecognizedService()
+                await super().do_ReadPropertyMultipleRequest(apdu)
+
         def logged(base: type) -> type:
             class Logged(base):  # type: ignore[misc, valid-type]
                 async def write_property(  # type: ignore[override]
@@ -180,6 +190,7 @@ class _Device:
 
         self.clock = dt.datetime(2000, 1, 1)
         self.silent, self.delay_s = False, 0.0
+        self.multiple = multiple
         host, port = split_address(address)
         instance = bacnet.device_instance
         device = SimClockDevice(
@@ -311,7 +322,7 @@ class VirtualBms:
         g36 = Guideline36Baseline(
             BaselineSettings(comfort=site.comfort, limits=site.actuators, economizer=True)
         )
-        device = _Device(self.bacnet, self.address, self._on_write)
+        device = _Device(self.bacnet, self.address, self._on_write, opt.read_multiple)
         try:
             with ZoneEngine(w, opt.start, opt.days) as engine:
                 utc, local = step_times(opt.start, engine.n_steps, w)

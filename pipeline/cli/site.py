@@ -161,6 +161,11 @@ def add_serve_bacnet(site_sub: Any) -> None:
         "repeatable",
     )
     p.add_argument(
+        "--no-read-multiple",
+        action="store_true",
+        help="reject ReadPropertyMultiple, as an older device does (serve then reads each point)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         metavar="DIR",
@@ -199,6 +204,7 @@ def run_serve_bacnet(args: argparse.Namespace) -> int:
             address=args.address,
             watchdog_steps=args.watchdog_steps,
             wait_for_supervisor_s=args.wait_for_supervisor,
+            read_multiple=not args.no_read_multiple,
             faults=faults,
         )
     except (ValueError, VirtualBmsError) as e:
