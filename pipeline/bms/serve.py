@@ -45,6 +45,7 @@ from pipeline.bms.client import (
 )
 from pipeline.bms.decision_log import DecisionLog
 from pipeline.constants import STEP_MINUTES
+from pipeline.deploy.runtime import from_si
 from pipeline.site.config import BacnetSettings, SiteConfig
 from pipeline.site.units import to_si
 
@@ -68,11 +69,6 @@ class ServeError(ValueError):
 
 def _si(value: float, unit: str) -> float:
     return float(to_si(np.array(value), unit))
-
-
-def _from_si(value: float, unit: str) -> float:
-    zero, one = float(to_si(np.array(0.0), unit)), float(to_si(np.array(1.0), unit))
-    return (value - zero) / (one - zero)
 
 
 STEP = dt.timedelta(minutes=STEP_MINUTES)
@@ -209,7 +205,7 @@ class Supervisor:
         jobs, what = [], []
         for role, value in values.items():
             c = self.bacnet.commands[role]
-            v = None if value is None else _from_si(value, c.unit)
+            v = None if value is None else from_si(value, c.unit)
             jobs.append(self.client.write(self.address, c.object, v, c.priority))
             what.append({"object": c.object, "priority": c.priority, "value": v})
         if all(v is not None for v in values.values()):
@@ -336,7 +332,7 @@ class Supervisor:
             si = _si(v, p.unit)
             si_read[role] = si if math.isfinite(si) else None
             want = self.controller.units.get(role, p.unit)
-            obs[role] = _from_si(si, want) if math.isfinite(si) else v
+            obs[role] = from_si(si, want) if math.isfinite(si) else v
             readings[role] = {"value": v, "unit": p.unit, "status": "ok", "age_ms": 0.0}
         in_force = {
             COMMAND_KEYS[r]: _si(v, self.bacnet.commands[r].unit)

@@ -34,6 +34,7 @@ import pandas as pd
 
 from pipeline.bms.client import ENGINEERING_UNITS, split_address
 from pipeline.constants import RHO_AIR, STEP_SECONDS
+from pipeline.deploy.runtime import from_si
 from pipeline.hvac.ahu import AhuAction, SiteObservation, air_side, clip_action
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import comfort_bounds, is_occupied, local_hour
@@ -112,11 +113,6 @@ class VirtualBmsOptions:
     @property
     def step_s(self) -> float:
         return STEP_SECONDS / self.speed
-
-
-def _from_si(value: float, unit: str) -> float:
-    zero, one = float(to_si(np.array(0.0), unit)), float(to_si(np.array(1.0), unit))
-    return (value - zero) / (one - zero)
 
 
 def _si(value: float, unit: str) -> float:
@@ -425,7 +421,7 @@ class VirtualBms:
             if any(f.kind == "range" and f.arg == role and f.active(k) for f in self.opt.faults):
                 value = OUT_OF_RANGE_SI[role]
             unit = self.bacnet.points[role].unit
-            shown = _from_si(value, unit)
+            shown = from_si(value, unit)
             if any(f.kind == "garbage" and f.arg == role and f.active(k) for f in self.opt.faults):
                 shown = float("nan")
             obj.presentValue = shown
@@ -443,7 +439,7 @@ class VirtualBms:
             "supply_temp": own.supply_temp_c,
         }
         for role, obj in device.commands.items():
-            value = _from_si(si[role], self.bacnet.commands[role].unit)
+            value = from_si(si[role], self.bacnet.commands[role].unit)
             obj.priorityArray[BMS_PRIORITY - 1] = PriorityValue(Real(value))
 
     def _release(self, device: _Device) -> bool:
