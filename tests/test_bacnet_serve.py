@@ -508,3 +508,76 @@ def test_when_daylight_saving_ends_every_step_is_still_decided(bundle, tmp_path)
     ]
     assert log["event"].eq("clock_back").sum() == 1
     assert (bms.truth()["supply_airflow_priority"].iloc[:9] == 13).all()
+
+
+def test_a_long_fallback_is_relinquished_until_the_policy_decides_again(bundle, tmp_path) -> None:
+    """zone_temp reads NaN for 8 steps (2 h): the shield falls back; past fallback_minutes
+    (30) serve relinquishes, the BMS's own G36 runs, and when the point is good again the
+    policy's commands are written again."""
+    port = free_udp_port()
+    site = site_file(tmp_path, port, fallback_minutes=30, **FAST)
+    bms = start_bms(
+        tmp_path, site, port, 0.2, "--wait-for-supervisor", "60", "--fault", "garbage:4:8:zone_temp"
+    )
+    try:
+        run = run_serve(tmp_path, bundle, site, "--steps", "16", "--quiet")
+    finally:
+        bms.stop()
+    assert run.returncode == 0, run.stderr
+    log = decisions(tmp_path)
+    steps = log.query("event == 'step'").reset_index(drop=True)
+    assert list(steps.index[steps["decided_by"] == "fallback"]) == list(range(4, 12))
+    # 15 and 30 min of fallback are written; at 45 min (the third step) it relinquishes
+    assert list(steps["wrote"].iloc[4:12]) == [True, True] + [False] * 6
+    gone = log[(log["event"] == "relinquish") & log["reasons"].fillna("").str.contains("fallen")]
+    assert len(gone) == 1 and "45 min" in gone["reasons"].iloc[0]
+    assert steps["wrote"].iloc[12:].all()  # the policy again, written again
+    who = bms.truth()["supply_airflow_priority"]
+    assert (who.iloc[7:12] == 16).all() and (who.iloc[12:15] == 13).all()
+
+
+def test_a_command_outside_the_bundles_bounds_is_never_written(bundle, tmp_path) -> None:
+    """A bundle that went wrong (its supply airflow 10 m3/s, beyond the 0.28 of its bounds):
+    serve writes none of that step's commands and relinquishes instead."""
+    from pipeline.bms.decision_log import DecisionLog
+    from pipeline.bms.serve import ServeOptions, Supervisor
+    from pipeline.deploy.runtime import load_controller
+
+    class Broken:
+        def __init__(self) -> None:
+            self.inner = load_controller(bundle)
+            self.units, self.limits = self.inner.units, self.inner.limits
+
+        def act(self, obs, now=None):  # type: ignore[no-untyped-def]
+            return self.inner.act(obs, now=now) | {"supply_airflow_m3s": 10.0}
+
+    port = free_udp_port()
+    site_path = site_file(tmp_path, port, **FAST)
+    bms = start_bms(tmp_path, site_path, port, 0.2)
+
+    async def serve_two_steps() -> dict:
+        client = BacnetClient(f"127.0.0.1:{free_udp_port()}", timeout_s=1.0)
+        await client.start()
+        log = DecisionLog(tmp_path / "log.duckdb")
+        try:
+            sup = Supervisor(load_site(site_path), Broken(), client, log, ServeOptions(steps=2))
+            return await sup.run(asyncio.Event())
+        finally:
+            log.close()
+            client.close()
+
+    try:
+        summary = asyncio.run(serve_two_steps())
+    finally:
+        bms.stop()
+    assert summary["steps"] == 2
+    writes = bms.writes()
+    assert writes["value"].notna().sum() == 0  # not one command, not even the good two
+    assert (writes["priority"] == 13).all() and len(writes) >= 3  # the NULLs
+    import duckdb
+
+    with duckdb.connect(str(tmp_path / "log.duckdb"), read_only=True) as con:
+        reasons = [
+            r for (r,) in con.execute("SELECT reasons FROM decisions WHERE event='step'").fetchall()
+        ]
+    assert all("outside the bundle's bounds: supply airflow 10 m3/s" in r for r in reasons)
