@@ -15,7 +15,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.bms.client import BacnetClient
+from pipeline.bms.client import BacnetClient, ReadFailure
+from pipeline.bms.serve import flagged, number
 from pipeline.services.ports import free_udp_port
 from pipeline.site.config import SiteFileError, load_site
 from tests.bacnet_bench import (
@@ -265,7 +266,7 @@ def test_a_silent_device_is_relinquished_and_the_bms_takes_over(bundle, tmp_path
     assert violation.max() <= 0.2
 
 
-def test_a_garbage_or_out_of_range_point_falls_back_for_that_step(bundle, tmp_path) -> None:
+def test_a_garbage_out_of_range_or_flagged_point_falls_back_for_that_step(bundle, tmp_path) -> None:
     port = free_udp_port()
     site = site_file(tmp_path, port, **FAST)
     bms = start_bms(
@@ -279,6 +280,8 @@ def test_a_garbage_or_out_of_range_point_falls_back_for_that_step(bundle, tmp_pa
         "garbage:5:1:zone_temp",
         "--fault",
         "range:8:1:outdoor_temp",
+        "--fault",
+        "flag:10:1:solar",
     )
     try:
         run = run_serve(tmp_path, bundle, site, "--steps", "12", "--quiet")
@@ -290,10 +293,12 @@ def test_a_garbage_or_out_of_range_point_falls_back_for_that_step(bundle, tmp_pa
     minutes = (steps["device_time"] - steps["device_time"].iloc[0]).dt.total_seconds() / 60
     assert list(minutes) == [15.0 * i for i in range(12)]  # one decision per step, none missed
     fell = steps[steps["decided_by"] == "fallback"]
-    assert list(fell.index) == [5, 8]
+    assert list(fell.index) == [5, 8, 10]
     assert "zone_temp: not finite" in fell.loc[5, "reasons"]
     assert "outdoor_temp: 176 degF outside the plausible range" in fell.loc[8, "reasons"]
-    assert steps.drop(index=[5, 8])["decided_by"].isin(["policy", "comfort_guard"]).all()
+    # a plausible value the BMS itself flags as faulty is no reading either
+    assert "solar: the device flags it fault" in fell.loc[10, "reasons"]
+    assert steps.drop(index=[5, 8, 10])["decided_by"].isin(["policy", "comfort_guard"]).all()
     assert steps["wrote"].all()  # a one-step fallback is written (the shield's G36)
 
 
@@ -581,3 +586,27 @@ def test_a_command_outside_the_bundles_bounds_is_never_written(bundle, tmp_path)
             r for (r,) in con.execute("SELECT reasons FROM decisions WHERE event='step'").fetchall()
         ]
     assert all("outside the bundle's bounds: supply airflow 10 m3/s" in r for r in reasons)
+
+
+@pytest.mark.parametrize(
+    ("flags", "said"),
+    [
+        ([0, 0, 0, 0], ""),
+        ([1, 0, 1, 0], ""),
+        ([0, 1, 0, 0], "fault"),
+        ([0, 0, 0, 1], "out-of-service"),
+        ([0, 1, 0, 1], "fault and out-of-service"),
+        (None, ""),
+        (ReadFailure("unknown-property"), ""),
+    ],
+)
+def test_only_fault_and_out_of_service_make_a_reading_untrustworthy(flags, said) -> None:
+    """In alarm and overridden are states of a good reading; a device without status flags
+    cannot be checked, and is not refused for it."""
+    assert flagged(flags) == said
+
+
+@pytest.mark.parametrize("answer", ["74.2", None, True, [74.2]])
+def test_an_answer_that_is_not_a_number_is_no_reading(answer) -> None:
+    got = number(answer)
+    assert isinstance(got, ReadFailure) and got.reason.startswith("not a number")

@@ -55,12 +55,6 @@ def device_time(date: Any, time: Any) -> dt.datetime:
     return dt.datetime(1900 + y, m, d, hh, mm, ss, min(hundredths, 99) * 10_000)
 
 
-def _number(value: Any) -> float | ReadFailure:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return ReadFailure(f"not a number ({type(value).__name__}: {str(value)[:60]})")
-    return float(value)
-
-
 class BacnetClient:
     """One bacpypes3 application on `local_address`; use inside a running event loop."""
 
@@ -156,14 +150,6 @@ class BacnetClient:
                     raise  # no answer: the whole read failed
                 out.append(ReadFailure(str(e.__cause__)))
         return out
-
-    async def read_numbers(
-        self, address: str, specs: list[tuple[str, str]]
-    ) -> list[float | ReadFailure]:
-        return [
-            v if isinstance(v, ReadFailure) else _number(v)
-            for v in await self.read_many(address, specs)
-        ]
 
     async def write(self, address: str, obj: str, value: float | None, priority: int) -> None:
         """Write `value` (None: NULL, a relinquish) to the object's present-value at

@@ -79,6 +79,24 @@ def slot_of(t: dt.datetime) -> dt.datetime:
     return t.replace(minute=t.minute - t.minute % STEP_MINUTES, second=0, microsecond=0)
 
 
+def number(value: Any) -> float | ReadFailure:
+    """A reading as a float, or why it is none (a device may answer a string or a null)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return ReadFailure(f"not a number ({type(value).__name__}: {str(value)[:40]})")
+    return float(value)
+
+
+def flagged(status_flags: Any) -> str:
+    """The status flags that make a reading untrustworthy ("fault", "out-of-service"), or ""
+    (also when the device does not publish them)."""
+    try:
+        bits = list(status_flags)
+    except TypeError:
+        return ""
+    names = [n for n, i in (("fault", 1), ("out-of-service", 3)) if len(bits) > i and bits[i]]
+    return " and ".join(names)
+
+
 def bacnet_of(site: SiteConfig) -> BacnetSettings:
     if site.bacnet is None:
         raise ServeError(
@@ -152,6 +170,8 @@ class Supervisor:
         ]
         self.specs += [(p.object, p.property) for p in self.bacnet.points.values()]
         self.specs += [(c.object, "present-value") for c in self.bacnet.commands.values()]
+        # a point the device itself flags (fault, out of service) is not a reading
+        self.specs += [(p.object, "status-flags") for p in self.bacnet.points.values()]
         self.failures = 0
         self.relinquished = False  # every command released, the BMS's sequence in charge
         self.commanding = False  # a command of ours may be in a priority array
@@ -323,10 +343,17 @@ class Supervisor:
         obs: dict[str, Any] = {"timestamp": now.isoformat()}
         notes: list[str] = []
         si_read: dict[str, float | None] = {}
-        for (role, p), v in zip(self.bacnet.points.items(), values[:n_points], strict=True):
+        n_commands = len(self.bacnet.commands)
+        flags = values[n_points + n_commands :]
+        for (role, p), v, f in zip(
+            self.bacnet.points.items(), values[:n_points], flags, strict=True
+        ):
+            v = number(v) if not isinstance(v, ReadFailure) else v
+            if not isinstance(v, ReadFailure) and flagged(f):
+                v = ReadFailure(f"the device flags it {flagged(f)}")
             if isinstance(v, ReadFailure):
                 readings[role] = {"status": "failed", "reason": v.reason}
-                notes.append(f"{role}: read failed ({v.reason})")
+                notes.append(f"{role}: {v.reason}")
                 si_read[role] = None
                 continue
             si = _si(v, p.unit)
@@ -336,8 +363,10 @@ class Supervisor:
             readings[role] = {"value": v, "unit": p.unit, "status": "ok", "age_ms": 0.0}
         in_force = {
             COMMAND_KEYS[r]: _si(v, self.bacnet.commands[r].unit)
-            for r, v in zip(self.bacnet.commands, values[n_points:], strict=True)
-            if not isinstance(v, ReadFailure)
+            for r, v in zip(
+                self.bacnet.commands, values[n_points : n_points + n_commands], strict=True
+            )
+            if isinstance(v, int | float) and not isinstance(v, bool)
         }
         age = (time.perf_counter() - started) * 1000
         for r in readings.values():

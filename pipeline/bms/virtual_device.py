@@ -14,7 +14,8 @@ Each 15-minute step:
 5. each command's present-value (the highest priority written) drives the AHU, clipped to
    the equipment's limits as the real AHU's would be, and EnergyPlus steps.
 Faults can be injected by step (`Fault`): silent (no answers), garbage (a point reads NaN),
-range (a point reads out of range) and slow (each answer delayed).
+range (a point reads out of range), flag (a point's reliability is no-sensor, so its
+status-flags say fault, its value plausible) and slow (each answer delayed).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ from pipeline.virtual_site.report import site_report
 from pipeline.virtual_site.simulate import TRUTH_COLUMNS, step_times
 from pipeline.virtual_site.weather import resolve
 
-FAULT_KINDS = ("silent", "garbage", "range", "slow")
+FAULT_KINDS = ("silent", "garbage", "range", "flag", "slow")
 OUT_OF_RANGE_SI = {"zone_temp": -40.0, "outdoor_temp": 80.0, "solar": 5000.0, "occupancy": 999}
 BMS_PRIORITY = 16  # a BMS programme's own slot
 
@@ -58,7 +59,7 @@ class VirtualBmsError(ValueError):
 @dataclass(frozen=True)
 class Fault:
     """`KIND:START:COUNT[:ARG]`: steps START .. START+COUNT-1 (0 = the first step).
-    garbage and range take the role (ARG), slow the delay of each answer in ms."""
+    garbage, range and flag take the role (ARG), slow the delay of each answer in ms."""
 
     kind: str
     start: int
@@ -80,7 +81,7 @@ class Fault:
         if start < 0 or count < 1:
             raise VirtualBmsError(f"--fault {text!r}: START >= 0 and COUNT >= 1")
         arg = ":".join(parts[3:])
-        if parts[0] in ("garbage", "range") and arg not in OUT_OF_RANGE_SI:
+        if parts[0] in ("garbage", "range", "flag") and arg not in OUT_OF_RANGE_SI:
             raise VirtualBmsError(
                 f"--fault {text!r}: name the point's role ({', '.join(OUT_OF_RANGE_SI)})"
             )
@@ -425,6 +426,9 @@ class VirtualBms:
             if any(f.kind == "garbage" and f.arg == role and f.active(k) for f in self.opt.faults):
                 shown = float("nan")
             obj.presentValue = shown
+            fault = any(f.kind == "flag" and f.arg == role and f.active(k) for f in self.opt.faults)
+            # the BMS knows its sensor failed: its reliability, and so its fault flag
+            obj.reliability = "noSensor" if fault else "noFaultDetected"
         for f in self.opt.faults:
             if f.start == k:
                 self._event(f"fault {f.kind} begins", count=f.count, arg=f.arg)

@@ -157,7 +157,8 @@ def add_serve_bacnet(site_sub: Any) -> None:
         default=[],
         metavar="KIND:START:COUNT[:ARG]",
         help="inject a fault on steps START..START+COUNT-1: silent (no answers), "
-        "garbage:..:ROLE (reads NaN), range:..:ROLE (out of range), slow:..:MS; "
+        "garbage:..:ROLE (reads NaN), range:..:ROLE (out of range), flag:..:ROLE (status "
+        "flags say fault), slow:..:MS; "
         "repeatable",
     )
     p.add_argument(
