@@ -610,3 +610,35 @@ def test_only_fault_and_out_of_service_make_a_reading_untrustworthy(flags, said)
 def test_an_answer_that_is_not_a_number_is_no_reading(answer) -> None:
     got = number(answer)
     assert isinstance(got, ReadFailure) and got.reason.startswith("not a number")
+
+
+def test_a_held_port_and_a_site_without_bacnet_are_one_line_each(bundle, tmp_path) -> None:
+    import socket
+
+    from tests.bacnet_bench import CLI
+
+    port = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.bind(("127.0.0.1", port))
+        clash = subprocess.run(
+            [*CLI, "site", "serve-bacnet", "--address", f"127.0.0.1:{port}", "--days", "1"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    assert clash.returncode == 2
+    (line,) = clash.stderr.strip().splitlines()
+    assert line.startswith(
+        f"thermopilot site: error: UDP port {port} on 127.0.0.1 (the virtual BMS)"
+    )
+    assert f"pid {os.getpid()}" in line  # the holder, named
+    plain = tmp_path / "plain.toml"
+    text = SITE_FILE.read_text()
+    plain.write_text(text[: text.index("# `thermopilot serve` on the wire")])
+    run = run_serve(tmp_path, bundle, plain, "--steps", "1")
+    assert run.returncode == 2
+    (line,) = run.stderr.strip().splitlines()
+    assert line == (
+        f"thermopilot serve: error: {plain}: no [bacnet] table: name the device, its points "
+        "and its commands (docs/serve.md)"
+    )
