@@ -326,7 +326,7 @@ def test_sigterm_relinquishes_every_command_and_a_second_serve_is_refused(bundle
     assert all(slots[15] is not None for slots in after.values())  # the BMS's G36 at 16
     log = decisions(tmp_path)
     last = log[log["event"] == "relinquish"].iloc[-1]
-    assert "shutdown" in last["reasons"] and last["wrote"]
+    assert "shutdown: stopped by SIGTERM or Ctrl-C" in last["reasons"] and last["wrote"]
 
 
 def test_a_restart_never_writes_a_step_twice_and_a_dry_run_writes_nothing(bundle, tmp_path) -> None:

@@ -273,7 +273,7 @@ class Supervisor:
 
     # ---- the loop ----
     async def run(self, stop: asyncio.Event) -> dict[str, Any]:
-        reason = "stopped"
+        reason = "stopped by SIGTERM or Ctrl-C"
         try:
             while not stop.is_set():
                 if self.opt.steps is not None and self.steps >= self.opt.steps:
@@ -334,6 +334,8 @@ class Supervisor:
     async def _failed(self, why: str) -> None:
         self.failures += 1
         self._record("read_failed", reasons=[why, f"{self.failures} in a row"])
+        if self.failures == 1 or self.failures % 100 == 0:  # a wrong address is seen at once
+            self._say(f"read failed ({self.failures} in a row): {why}")
         if self.failures == self.bacnet.failed_reads and not self.relinquished:
             await self.relinquish(f"{self.failures} failed reads in a row: {why}")
 
