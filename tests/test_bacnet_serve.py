@@ -642,3 +642,52 @@ def test_a_held_port_and_a_site_without_bacnet_are_one_line_each(bundle, tmp_pat
         f"thermopilot serve: error: {plain}: no [bacnet] table: name the device, its points "
         "and its commands (docs/serve.md)"
     )
+
+
+def test_a_restart_after_a_crash_mid_write_does_not_write_that_step_again(bundle, tmp_path) -> None:
+    """serve logs its intent before the writes go out. A serve killed between the two (its
+    `writing` row is the last, for the step in course) leaves that step to the commands it may
+    have written; the restart writes from the next step on."""
+    from pipeline.bms.client import device_time
+    from pipeline.bms.decision_log import DecisionLog
+    from pipeline.bms.serve import slot_of
+
+    port = free_udp_port()
+    site = site_file(tmp_path, port, **FAST)
+    bms = start_bms(tmp_path, site, port, 8.0)
+
+    async def clock() -> dt.datetime:
+        client = BacnetClient(f"127.0.0.1:{free_udp_port()}", timeout_s=2.0)
+        await client.start()
+        try:
+            d, t = await client.read_many(
+                f"127.0.0.1:{port}", [("device,1001", "local-date"), ("device,1001", "local-time")]
+            )
+            return device_time(d, t)
+        finally:
+            client.close()
+
+    try:
+        now = asyncio.run(clock())
+        log = DecisionLog(tmp_path / "state" / "serve" / "virtual-office" / "decisions.duckdb")
+        log.append(
+            {
+                "run_id": "crashed",
+                "wall_utc": dt.datetime.now(dt.UTC),
+                "event": "writing",
+                "device_time": slot_of(now),
+                "heartbeat": 7.0,
+            }
+        )
+        log.close()
+        run = run_serve(tmp_path, bundle, site, "--steps", "1", "--quiet")
+    finally:
+        bms.stop()
+    assert run.returncode == 0, run.stderr
+    events = decisions(tmp_path)
+    assert events["event"].eq("skip").sum() == 1
+    step = events[events["event"] == "step"].iloc[0]
+    assert step["device_time"] == slot_of(now) + dt.timedelta(minutes=15) and step["heartbeat"] == 8
+    writes = bms.writes()
+    values = writes[writes["value"].notna() & (writes["object"] != "supervisor-heartbeat")]
+    assert len(values) == 3 and (values["step"] == 1).all()  # none in the step of the crash

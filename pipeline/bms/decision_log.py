@@ -38,7 +38,7 @@ CREATE TABLE IF NOT EXISTS decisions (
     run_id VARCHAR NOT NULL,
     wall_utc TIMESTAMPTZ NOT NULL,
     device_time TIMESTAMP,          -- the device's local clock (naive: the site's wall clock)
-    event VARCHAR NOT NULL,         -- step, read_failed, relinquish, resume, skip, stop, ...
+    event VARCHAR NOT NULL,         -- step, writing, read_failed, relinquish, resume, skip, ...
     zone_temp_c DOUBLE, outdoor_temp_c DOUBLE, solar_w_m2 DOUBLE, occupancy DOUBLE,
     readings VARCHAR,               -- JSON: role -> {value, unit, status, age_ms}
     supply_airflow_m3s DOUBLE, outdoor_airflow_m3s DOUBLE, supply_temp_c DOUBLE,
@@ -107,10 +107,12 @@ class DecisionLog:
         )
 
     def last_written_step(self) -> tuple[dt.datetime, float, str] | None:
-        """(device time, heartbeat, run id) of the last step whose commands were written."""
+        """(device time, heartbeat, run id) of the last step whose commands were written, or
+        may have been: a `writing` row is logged before the writes go out, so a serve killed
+        between the writes and its `step` row does not write that step again."""
         got = self.con.execute(
             "SELECT device_time, heartbeat, run_id FROM decisions "
-            "WHERE event = 'step' AND wrote ORDER BY seq DESC LIMIT 1"
+            "WHERE (event = 'step' AND wrote) OR event = 'writing' ORDER BY seq DESC LIMIT 1"
         ).fetchone()
         return None if got is None else (got[0], float(got[1] or 0.0), str(got[2]))
 

@@ -13,6 +13,7 @@ The rules (every one logged, with its reason):
   the shield has fallen back for `fallback_minutes`, and when the bundle cannot load;
 - never write a command outside the bundle's bounds; with dry_run, write nothing at all;
 - one decision per step: a restart inside a step that the log shows decided and written
+  (or being written: the intent is logged before the writes, for a crash between them)
   waits for the next one, so no write is made twice;
 - one supervisor per device: a second serve on the same device is refused (a lock file).
 """
@@ -397,6 +398,8 @@ class Supervisor:
             if not self.relinquished:
                 await self.relinquish(write)
         else:
+            # logged first: after a crash here, a restart must not write this step again
+            self._record("writing", device_time=now, heartbeat=(self.heartbeat + 1) % 1_000_000)
             writes = await self._write_all(commands)
             self.commanding, self.relinquished = True, False
             if all(w["ok"] for w in writes):
