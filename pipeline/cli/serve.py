@@ -12,17 +12,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from pipeline.cli import bounded_int
 from pipeline.cli.outputs import write_json
 
-
-def _positive(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {n}")
-    return n
+STEPS = bounded_int(1, 10**9)  # a step is 15 min: 10**9 of them is forever
 
 
 def add_parser(sub: Any) -> None:
@@ -39,7 +32,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--site", required=True, type=Path, help="site file with a [bacnet] table")
     p.add_argument(
         "--steps",
-        type=_positive,
+        type=STEPS,
         metavar="N",
         help="stop after N steps (default: run until stopped)",
     )
@@ -57,7 +50,7 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--export-every",
-        type=_positive,
+        type=STEPS,
         default=96,
         metavar="N",
         help="steps between trend exports (default 96, a day)",

@@ -11,7 +11,7 @@ import datetime as dt
 from pathlib import Path
 from typing import Any
 
-from pipeline.cli import seed, whole_days
+from pipeline.cli import bounded_int, positive_float, seed, whole_days
 from pipeline.cli.outputs import write_json
 
 
@@ -116,7 +116,7 @@ def add_serve_bacnet(site_sub: Any) -> None:
     )
     p.add_argument(
         "--speed",
-        type=float,
+        type=positive_float,
         default=900.0,
         metavar="X",
         help="simulated seconds per wall second (default 900: one 15-min step a second)",
@@ -137,7 +137,7 @@ def add_serve_bacnet(site_sub: Any) -> None:
     )
     p.add_argument(
         "--watchdog-steps",
-        type=int,
+        type=bounded_int(1, 10_000),
         default=2,
         metavar="N",
         help="steps without a heartbeat before the supervisor's priorities are "
@@ -194,8 +194,6 @@ def run_serve_bacnet(args: argparse.Namespace) -> int:
     try:
         resolve(args.weather)
         faults = [Fault.parse(f) for f in args.fault]
-        if args.watchdog_steps < 1:
-            raise VirtualBmsError(f"--watchdog-steps: at least 1, got {args.watchdog_steps}")
         options = VirtualBmsOptions(
             start=args.start,
             days=args.days,

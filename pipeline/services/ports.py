@@ -16,17 +16,9 @@ class PortInUse(RuntimeError):
     """A fixed port the project needs is held by another process."""
 
 
-def is_free(port: int, host: str = "127.0.0.1") -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return False
-    return True
-
-
-def is_free_udp(port: int, host: str = "127.0.0.1") -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def is_free(port: int, host: str = "127.0.0.1", kind: int = socket.SOCK_STREAM) -> bool:
+    """Whether `port` can be bound on `host` now (TCP; `kind=socket.SOCK_DGRAM`: UDP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
         try:
             s.bind((host, port))
         except OSError:
@@ -96,7 +88,7 @@ def require_free(port: int, what: str, setting: str, host: str = "127.0.0.1") ->
 
 def require_free_udp(port: int, what: str, setting: str, host: str = "127.0.0.1") -> None:
     """The same for a UDP port (BACnet/IP)."""
-    if not is_free_udp(port, host):
+    if not is_free(port, host, socket.SOCK_DGRAM):
         raise PortInUse(
             f"UDP port {port} on {host} ({what}) is in use by {holder(port, 'udp')}: stop it, "
             f"or set {setting} to a free port"
