@@ -26,7 +26,7 @@ import datetime as dt
 import json
 import signal
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,17 +34,23 @@ import numpy as np
 import pandas as pd
 
 from pipeline.bms.client import ENGINEERING_UNITS, split_address
-from pipeline.constants import RHO_AIR, STEP_SECONDS
+from pipeline.constants import STEP_SECONDS
 from pipeline.deploy.runtime import from_si
-from pipeline.hvac.ahu import AhuAction, SiteObservation, air_side, clip_action
+from pipeline.hvac.ahu import AhuAction, SiteObservation, clip_action
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
-from pipeline.hvac.comfort import comfort_bounds, is_occupied, local_hour
+from pipeline.hvac.comfort import is_occupied, local_hour
 from pipeline.site.config import BacnetSettings, SiteConfig
 from pipeline.site.units import to_si
-from pipeline.virtual_site.engine import ZoneEngine, ZoneInputs
+from pipeline.virtual_site.engine import ZoneEngine
 from pipeline.virtual_site.gains import GainsConfig, OfficeGains
 from pipeline.virtual_site.report import site_report
-from pipeline.virtual_site.simulate import TRUTH_COLUMNS, step_times
+from pipeline.virtual_site.simulate import (
+    TRUTH_COLUMNS,
+    observe,
+    step_times,
+    truth_row,
+    zone_inputs,
+)
 from pipeline.virtual_site.weather import resolve
 
 FAULT_KINDS = ("silent", "garbage", "range", "flag", "slow")
@@ -334,13 +340,7 @@ class VirtualBms:
                     self.step = k
                     now = local[k].to_pydatetime()
                     g = gains.at(now)
-                    obs = SiteObservation(
-                        local_time=now,
-                        zone_temp_c=readings.zone_temp_c,
-                        outdoor_temp_c=readings.outdoor_temp_c,
-                        solar_w_m2=max(readings.solar_w_m2, 0.0),
-                        occupancy=g.people,
-                    )
+                    obs = observe(readings, now, g.people)
                     self._publish(device, obs, k)
                     device.clock = now.replace(tzinfo=None)
                     own = g36.act(obs)
@@ -357,48 +357,18 @@ class VirtualBms:
                     if still >= opt.watchdog_steps and self._release(device):
                         self._event("watchdog released the supervisory priorities", still=still)
                     rows = self._resolve(device)
-                    hour = local_hour(now)
-                    occupied = is_occupied(hour, site.comfort)
-                    action = clip_action(
+                    action = clip_action(  # the AHU's own limits, as run_closed_loop's
                         AhuAction(
                             rows["supply_airflow"], rows["outdoor_airflow"], rows["supply_temp"]
                         ),
                         site.actuators,
-                        occupied,
+                        is_occupied(local_hour(now), site.comfort),
                     )
-                    air = air_side(action, obs.zone_temp_c, obs.outdoor_temp_c)
-                    after = engine.step(
-                        ZoneInputs(
-                            supply_mass_flow_kg_s=RHO_AIR * action.supply_airflow_m3s,
-                            supply_temp_c=action.supply_temp_c,
-                            people=g.people,
-                            occupant_plug_w=g.occupant_plug_w,
-                            heat_lamp_w=g.heat_lamp_w,
-                        )
-                    )
-                    low, high = comfort_bounds(hour, site.comfort)
+                    after = engine.step(zone_inputs(action, g))
                     self.rows.append(
-                        {
-                            "ts_utc": utc[k],
-                            "local_time": now,
-                            "zone_temp_c": obs.zone_temp_c,
-                            "zone_temp_next_c": after.zone_temp_c,
-                            "outdoor_temp_c": obs.outdoor_temp_c,
-                            "solar_w_m2": obs.solar_w_m2,
-                            "occupancy": g.people,
-                            "heat_lamp_w": g.heat_lamp_w,
-                            **asdict(action),
-                            **asdict(air),
-                            "eplus_zone_load_w": after.hvac_sensible_w,
-                            "low_c": low,
-                            "high_c": high,
-                            "occupied": occupied,
-                            **{
-                                f"{r}_priority": rows[f"{r}_priority"] for r in self.bacnet.commands
-                            },
-                            "silent": device.silent,
-                            "wall_s": round(time.monotonic() - self._t0, 4),
-                        }
+                        truth_row(utc[k], obs, g, action, after, site.comfort)
+                        | {f"{r}_priority": rows[f"{r}_priority"] for r in self.bacnet.commands}
+                        | {"silent": device.silent, "wall_s": round(time.monotonic() - self._t0, 4)}
                     )
                     readings = after
                     if self.on_hour is not None and (k + 1) % 4 == 0:

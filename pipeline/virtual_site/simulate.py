@@ -71,7 +71,7 @@ def step_times(
     return utc, utc.tz_convert(ZoneInfo(weather.timezone))
 
 
-def _observe(readings: Any, now: dt.datetime, people: int) -> SiteObservation:
+def observe(readings: Any, now: dt.datetime, people: int) -> SiteObservation:
     """What a controller sees at the start of a step: BMS-like points, solar clipped at 0."""
     return SiteObservation(
         local_time=now,
@@ -82,7 +82,7 @@ def _observe(readings: Any, now: dt.datetime, people: int) -> SiteObservation:
     )
 
 
-def _zone_inputs(action: AhuAction, g: Any) -> ZoneInputs:
+def zone_inputs(action: AhuAction, g: Any) -> ZoneInputs:
     return ZoneInputs(
         supply_mass_flow_kg_s=RHO_AIR * action.supply_airflow_m3s,
         supply_temp_c=action.supply_temp_c,
@@ -90,6 +90,36 @@ def _zone_inputs(action: AhuAction, g: Any) -> ZoneInputs:
         occupant_plug_w=g.occupant_plug_w,
         heat_lamp_w=g.heat_lamp_w,
     )
+
+
+def truth_row(
+    ts_utc: pd.Timestamp,
+    obs: SiteObservation,
+    g: Any,
+    action: AhuAction,
+    after: Any,
+    comfort: Comfort,
+) -> dict[str, Any]:
+    """One step of the ground truth (TRUTH_COLUMNS): the state at its start, the action held
+    (already clipped), the air side it produced, and the zone after it."""
+    hour = local_hour(obs.local_time)
+    low, high = comfort_bounds(hour, comfort)
+    return {
+        "ts_utc": ts_utc,
+        "local_time": obs.local_time,
+        "zone_temp_c": obs.zone_temp_c,
+        "zone_temp_next_c": after.zone_temp_c,
+        "outdoor_temp_c": obs.outdoor_temp_c,
+        "solar_w_m2": obs.solar_w_m2,
+        "occupancy": g.people,
+        "heat_lamp_w": g.heat_lamp_w,
+        **asdict(action),
+        **asdict(air_side(action, obs.zone_temp_c, obs.outdoor_temp_c)),
+        "eplus_zone_load_w": after.hvac_sensible_w,
+        "low_c": low,
+        "high_c": high,
+        "occupied": is_occupied(hour, comfort),
+    }
 
 
 def run_closed_loop(
@@ -123,34 +153,15 @@ def run_closed_loop(
         for k in range(engine.n_steps):
             now = local[k].to_pydatetime()
             g = gains.at(now)
-            obs = _observe(readings, now, g.people)
+            obs = observe(readings, now, g.people)
             hour = local_hour(now)
             occupied = is_occupied(hour, comfort)
             action = controller.act(obs)
             if excitation is not None:
                 action = excitation.apply(action, obs, comfort, limits)
             action = clip_action(action, limits, occupied)
-            air = air_side(action, obs.zone_temp_c, obs.outdoor_temp_c)
-            after = engine.step(_zone_inputs(action, g))
-            low, high = comfort_bounds(hour, comfort)
-            rows.append(
-                {
-                    "ts_utc": utc[k],
-                    "local_time": now,
-                    "zone_temp_c": obs.zone_temp_c,
-                    "zone_temp_next_c": after.zone_temp_c,
-                    "outdoor_temp_c": obs.outdoor_temp_c,
-                    "solar_w_m2": obs.solar_w_m2,
-                    "occupancy": g.people,
-                    "heat_lamp_w": g.heat_lamp_w,
-                    **asdict(action),
-                    **asdict(air),
-                    "eplus_zone_load_w": after.hvac_sensible_w,
-                    "low_c": low,
-                    "high_c": high,
-                    "occupied": occupied,
-                }
-            )
+            after = engine.step(zone_inputs(action, g))
+            rows.append(truth_row(utc[k], obs, g, action, after, comfort))
             readings = after
     return pd.DataFrame(rows, columns=list(TRUTH_COLUMNS))
 
