@@ -4,6 +4,7 @@ bounded in time."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import subprocess
@@ -14,7 +15,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from pipeline.bms.client import BacnetClient
 from pipeline.paths import PROJECT_ROOT
+from pipeline.services.ports import free_udp_port
 from tests.processes import stop_group
 
 SITE_FILE = PROJECT_ROOT / "sites" / "virtual_office.toml"
@@ -136,3 +139,17 @@ def steps_logged(folder: Path) -> int:
         return int(json.loads(status.read_text())["steps"])
     except (ValueError, KeyError):
         return 0
+
+
+def on_wire(port: int, fn):  # type: ignore[no-untyped-def]
+    """`await fn(client, device address)` with a BACnet client of its own on loopback."""
+
+    async def go():  # type: ignore[no-untyped-def]
+        client = BacnetClient(f"127.0.0.1:{free_udp_port()}", timeout_s=2.0)
+        await client.start()
+        try:
+            return await fn(client, f"127.0.0.1:{port}")
+        finally:
+            client.close()
+
+    return asyncio.run(go())

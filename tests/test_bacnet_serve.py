@@ -22,6 +22,7 @@ from pipeline.site.config import SiteFileError, load_site
 from tests.bacnet_bench import (
     SITE_FILE,
     decisions,
+    on_wire,
     run_serve,
     site_file,
     start_bms,
@@ -42,18 +43,13 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def priority_arrays(port: int) -> dict[str, list[float | None]]:
-    async def read() -> dict[str, list[float | None]]:
-        client = BacnetClient(f"127.0.0.1:{free_udp_port()}", timeout_s=2.0)
-        await client.start()
-        try:
-            return {
-                obj: await client.priority_array(f"127.0.0.1:{port}", obj)
-                for obj in ("analog-value,1", "analog-value,2", "analog-value,3")
-            }
-        finally:
-            client.close()
+    async def read(client: BacnetClient, device: str) -> dict[str, list[float | None]]:
+        return {
+            obj: await client.priority_array(device, obj)
+            for obj in ("analog-value,1", "analog-value,2", "analog-value,3")
+        }
 
-    return asyncio.run(read())
+    return on_wire(port, read)
 
 
 # ---- the site file's [bacnet] table ------------------------------------------------------
@@ -656,19 +652,14 @@ def test_a_restart_after_a_crash_mid_write_does_not_write_that_step_again(bundle
     site = site_file(tmp_path, port, **FAST)
     bms = start_bms(tmp_path, site, port, 8.0)
 
-    async def clock() -> dt.datetime:
-        client = BacnetClient(f"127.0.0.1:{free_udp_port()}", timeout_s=2.0)
-        await client.start()
-        try:
-            d, t = await client.read_many(
-                f"127.0.0.1:{port}", [("device,1001", "local-date"), ("device,1001", "local-time")]
-            )
-            return device_time(d, t)
-        finally:
-            client.close()
+    async def clock(client: BacnetClient, device: str) -> dt.datetime:
+        d, t = await client.read_many(
+            device, [("device,1001", "local-date"), ("device,1001", "local-time")]
+        )
+        return device_time(d, t)
 
     try:
-        now = asyncio.run(clock())
+        now = on_wire(port, clock)
         log = DecisionLog(tmp_path / "state" / "serve" / "virtual-office" / "decisions.duckdb")
         log.append(
             {
