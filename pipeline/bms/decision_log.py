@@ -116,9 +116,6 @@ class DecisionLog:
         ).fetchone()
         return None if got is None else (got[0], float(got[1] or 0.0), str(got[2]))
 
-    def frame(self) -> pd.DataFrame:
-        return self.con.execute("SELECT * FROM decisions ORDER BY seq").df()
-
     def write_status(self, status: dict[str, Any]) -> None:
         tmp = self.status_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(status, indent=2, default=str) + "\n", encoding="utf-8")

@@ -161,9 +161,7 @@ class Supervisor:
     ) -> None:
         self.site, self.bacnet = site, bacnet_of(site)
         self.controller, self.client, self.log, self.opt = controller, client, log, options
-        self.address = self.bacnet.device_address
-        if ":" not in self.address:
-            self.address = f"{self.address}:47808"
+        self.address = "{}:{}".format(*split_address(self.bacnet.device_address))
         self.run_id = uuid.uuid4().hex[:12]
         self.specs = [
             (f"device,{self.bacnet.device_instance}", "local-date"),
