@@ -16,37 +16,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import docs_page
+from train_days import handoff, saving, train_validation_plan
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from pipeline import paths  # noqa: E402
-from pipeline.control.closed_loop import (  # noqa: E402
-    baselines,
-    first_local_midnight,
-    first_test_day,
-    kpis,
-    run_on_site,
-)
-from pipeline.control.evaluation import fleet_plan, plan_for  # noqa: E402
-from pipeline.defs.io_manager import decode  # noqa: E402
-from pipeline.defs.virtual_site import fleet_spec  # noqa: E402
-from pipeline.hvac.policy_controller import PolicyController  # noqa: E402
-from pipeline.hvac.prior_policy import prior_action  # noqa: E402
-from pipeline.site.config import load_site  # noqa: E402
-
-
-def handoff(asset: str, site: str) -> object:
-    return decode(json.loads((paths.state_dir() / "assets" / asset / f"{site}.json").read_text()))
-
-
-def saving(agent: float, base: float) -> float:
-    return round(1.0 - agent / base, 4)
+from pipeline.control.closed_loop import baselines, kpis, run_on_site
+from pipeline.hvac.policy_controller import PolicyController
+from pipeline.hvac.prior_policy import prior_action
+from pipeline.site.config import load_site
 
 
 def main() -> int:
@@ -59,14 +38,8 @@ def main() -> int:
     from pipeline.control.build import load_policy
 
     site = load_site(args.site)
-    name = site.site.name
-    rw, agent = handoff("regime_windows", name), handoff("sac_agent", name)
-    tz = site.site.timezone
-    start = first_local_midnight(rw.spans.train.start_ts, tz)
-    stop = first_test_day(rw.spans, tz)  # not included
-    plan = replace(plan_for(rw, site, 1, "dulles"), start=start, days=(stop - start).days)
-    # a fleet building: its climate, geometry and gains, as its evaluation runs them
-    plan = fleet_plan(plan, fleet_spec(Path(args.site).resolve(), name))
+    agent = handoff("sac_agent", site.site.name)
+    plan = train_validation_plan(site, args.site)
     print(f"{plan.days} train and validation days {plan.dates[0]} .. {plan.dates[-1]}", flush=True)
     limit = site.control.max_violation_ch_per_day
     rows: dict[str, dict] = {}
@@ -76,7 +49,7 @@ def main() -> int:
         lambda o: prior_action(o, site.comfort, site.actuators), site.comfort, site.actuators
     )
     rows["rules alone"] = kpis(run_on_site(rules, site, plan), site)
-    policy = load_policy(agent)
+    policy = load_policy(agent, site)
     for band in [float(b) for b in args.bands.split(",")]:
         c = PolicyController(policy, site.comfort, site.actuators, guard_band_k=band)
         k = kpis(run_on_site(c, site, plan), site)

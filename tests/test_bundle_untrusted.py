@@ -78,6 +78,10 @@ BAD = [
     ("comfort_guard_k", "0.2", "comfort_guard_k: expected a number of K in [0, 2], got '0.2'"),
     ("comfort_guard_k", True, "comfort_guard_k: expected a number of K in [0, 2], got True"),
     ("comfort_guard_k", 2.5, "comfort_guard_k: expected a number of K in [0, 2], got 2.5"),
+    ("residual_scale", -0.1, "residual_scale: expected a number in [0, 2], got -0.1"),
+    ("residual_scale", float("inf"), "residual_scale: expected a number in [0, 2], got inf"),
+    ("residual_scale", "0.3", "residual_scale: expected a number in [0, 2], got '0.3'"),
+    ("residual_scale", False, "residual_scale: expected a number in [0, 2], got False"),
 ]
 
 
@@ -96,6 +100,8 @@ def test_a_bundle_without_the_guard_key_loads_with_the_guard_off(bundle, tmp_pat
     assert load_controller(bundle).guard_band_k == load_site(SITE_FILE).control.comfort_guard_k > 0
     older = load_controller(_copy(bundle, tmp_path, _set("comfort_guard_k", KeyError)))
     assert older.guard_band_k == 0.0
+    absolute = load_controller(_copy(bundle, tmp_path / "r", _set("residual_scale", KeyError)))
+    assert absolute.residual_scale == 0.0  # nor a residual: the policy's own action
 
 
 def test_a_list_for_bundle_json_and_a_corrupt_policy_refuse(bundle, tmp_path) -> None:
@@ -197,6 +203,7 @@ KEYS = st.sampled_from(
         "timezone",
         "policy",
         "comfort_guard_k",
+        "residual_scale",
     ]
 )
 OBS = st.fixed_dictionaries(

@@ -7,7 +7,6 @@ from __future__ import annotations
 import datetime as dt
 
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -27,8 +26,12 @@ IDLE = np.array([-0.5, -0.9, 0.0])  # minimum airflow, damper at its minimum, co
 COOL_HARD = np.array([1.0, -0.9, -1.0])  # full airflow at the coldest supply
 
 
-def obs(zone_c: float, out_c: float, hour: float) -> np.ndarray:
-    return agent_io.observation(zone_c, out_c, 300.0, 3, hour, np.zeros(3), COMFORT)
+COOLING = np.array([0.0, -0.7, -1.0])  # the previous step: mid airflow at the coldest supply
+
+
+def obs(zone_c: float, out_c: float, hour: float, prev: np.ndarray | None = None) -> np.ndarray:
+    prev = np.zeros(3) if prev is None else prev
+    return agent_io.observation(zone_c, out_c, 300.0, 3, hour, prev, COMFORT)
 
 
 def zone_load(a: np.ndarray, zone_c: float, out_c: float, hour: float) -> float:
@@ -64,11 +67,13 @@ def test_near_the_lower_bound_the_rules_heat() -> None:
 
 
 def test_the_band_edge_and_the_unoccupied_bounds() -> None:
-    """In at exactly the band's edge, out just inside it; at night the night bounds hold."""
+    """In at exactly the band's edge, out just inside it; at night the night bounds hold. (The
+    rules' loop has been cooling: under its target it holds the cooling it had.)"""
     hour, out_c = 14.0, 33.0
     high = comfort_bounds(hour, COMFORT)[1]
     for zone_c, taken in ((high - 0.2, True), (high - 0.21, False)):
-        _, why = guard(IDLE, obs(zone_c, out_c, hour), hour, zone_c, out_c, COMFORT, LIM, 0.2)
+        o = obs(zone_c, out_c, hour, COOLING)
+        _, why = guard(IDLE, o, hour, zone_c, out_c, COMFORT, LIM, 0.2)
         assert (why is not None) is taken, zone_c
     night = 2.0
     night_high = comfort_bounds(night, COMFORT)[1]
@@ -121,9 +126,12 @@ def test_the_policy_controller_counts_the_steps_it_guarded() -> None:
     action = c.act(hot)
     assert c.steps == 2 and c.guarded == 1
     assert not np.array_equal(c.prev, IDLE)
-    assert action.supply_airflow_m3s > setpoints(
-        IDLE, 14.0, COMFORT, LIM, hot.zone_temp_c, 33.0
-    ).supply_airflow_m3s or action.supply_temp_c < pytest.approx(hot.zone_temp_c)
+    idle = setpoints(IDLE, 14.0, COMFORT, LIM, hot.zone_temp_c, 33.0)
+    ran, idle_load = (
+        float(supply_load_w(sp.supply_airflow_m3s, sp.supply_temp_c, hot.zone_temp_c))
+        for sp in (action, idle)
+    )
+    assert ran < idle_load - 50.0  # the rules' cooling ran: at least 50 W more than idling
     off = PolicyController(lambda o: IDLE[None], COMFORT, LIM)
     off.act(hot)
     assert off.guarded == 0 and np.array_equal(off.prev, IDLE)

@@ -22,6 +22,7 @@ from pipeline.control.refs import AgentRef, EnsembleRef, config_key
 from pipeline.control.reward import PRESETS, RewardTerms, term_scales
 from pipeline.control.sac import SacConfig, train_agent
 from pipeline.hvac.prior_policy import PriorSettings
+from pipeline.hvac.residual import on_rules
 from pipeline.modnn.io import load_bundle, save_bundle
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import Spans
@@ -85,7 +86,13 @@ def env_source(
     data = episode_data(clean, spans, site)
     bundles: list[ModelBundle] = [load_bundle(d) for d in ensemble.bundle_dirs[: cfg.ensemble]]
     src = EnvSource(
-        data, bundles, PRESETS[cfg.reward], cfg.penalty_per_f, cfg.action_support, cfg.margin_c
+        data,
+        bundles,
+        PRESETS[cfg.reward],
+        cfg.penalty_per_f,
+        cfg.action_support,
+        cfg.margin_c,
+        residual_scale=cfg.residual_scale,
     )
     return src, data
 
@@ -209,11 +216,21 @@ def _progress(row: dict[str, Any], cfg: SacConfig) -> str:
     )
 
 
-def load_policy(ref: AgentRef) -> Callable[[np.ndarray], np.ndarray]:
+def load_policy(ref: AgentRef, site: SiteConfig) -> Callable[[np.ndarray], np.ndarray]:
+    """The agent as a policy over observations: its own output, or for a residual agent
+    (`residual_scale` > 0) that output on the site's rules, as it was trained."""
     from stable_baselines3 import SAC
 
     agent = SAC.load(ref.path, device="cpu")
-    return lambda obs: agent.predict(obs, deterministic=True)[0]
+    scale = float(ref.config.get("residual_scale", 0.0))
+    if scale <= 0.0:
+        return lambda obs: agent.predict(obs, deterministic=True)[0]
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        residual = agent.predict(obs, deterministic=True)[0]
+        return on_rules(obs, residual, site.comfort, site.actuators, scale)
+
+    return policy
 
 
 def remove_cache(cache_dir: Path) -> None:

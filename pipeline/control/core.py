@@ -24,6 +24,7 @@ from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import clip_arrays, coil_deadband, mixed_temp_c, supply_load_w
 from pipeline.hvac.comfort import bounds_array, occupied_array
 from pipeline.hvac.energy import Plant, electric_power_w
+from pipeline.hvac.residual import on_rules
 from pipeline.modnn.stepper import StepState, ZoneStepper
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import X
@@ -108,6 +109,7 @@ class ZoneCore:
     action_support: bool = False  # hold actions inside the logged data's range
     seed: int = 0
     margin_c: float = 0.0  # comfort bounds narrowed by this in the reward (see step_reward)
+    residual_scale: float = 0.0  # > 0: actions are residuals on the rules (hvac/residual.py)
 
     def __post_init__(self) -> None:
         if not self.bundles:
@@ -148,7 +150,8 @@ class ZoneCore:
         self.temp = d.features[self.starts, X].astype(float)
         prev = d.logged_actions(self.starts - 1)
         self.prev_action = np.where(np.isfinite(prev), np.clip(prev, -1, 1), 0.0)
-        return self._obs(self.starts)
+        self.obs = self._obs(self.starts)
+        return self.obs
 
     def _obs(self, rows: np.ndarray) -> np.ndarray:
         w = self.data.disturbances[rows]
@@ -174,6 +177,9 @@ class ZoneCore:
 
     def step(self, action: np.ndarray) -> StepOutput:
         a = np.clip(np.asarray(action, dtype=float).reshape(self.num_envs, -1), -1.0, 1.0)
+        if self.residual_scale > 0.0:
+            site = self.data.site
+            a = on_rules(self.obs, a, site.comfort, site.actuators, self.residual_scale)
         if self.support is not None:
             a = np.clip(a, *self.support)
         rows = self.starts + self.t
@@ -198,7 +204,7 @@ class ZoneCore:
         reward = terms.total - self.penalty_per_f * spread * F_PER_K
         self.t += 1
         self.temp, self.prev_action = nxt, a
-        obs = self._obs(self.starts + self.t)
+        obs = self.obs = self._obs(self.starts + self.t)
         return StepOutput(
             obs, reward.astype(np.float32), self.t >= EPISODE_STEPS, terms, air, spread, nxt
         )

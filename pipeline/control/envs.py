@@ -38,6 +38,7 @@ class EnvSource:
     action_support: bool = False
     margin_c: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    residual_scale: float = 0.0
 
     def core(self, num_envs: int, seed: int = 0) -> ZoneCore:
         return ZoneCore(
@@ -49,6 +50,7 @@ class EnvSource:
             self.action_support,
             seed,
             self.margin_c,
+            self.residual_scale,
         )
 
 

@@ -182,3 +182,16 @@ def measured_transitions(data: EpisodeData, weights: RewardWeights) -> MeasuredT
         f[rows + 1, X],
     )[0].total
     return MeasuredTransitions(obs, act.astype(np.float32), rewards.astype(np.float32), nxt)
+
+
+def as_residuals(m: MeasuredTransitions, site: SiteConfig, scale: float) -> MeasuredTransitions:
+    """The logged transitions for an agent whose actions are residuals on the rules
+    (`hvac/residual.py`): each logged action as (action - rules) / scale, keeping only the
+    transitions whose residual lies inside [-1, 1] (the others no residual can take)."""
+    from pipeline.hvac.prior_policy import prior_action
+
+    r = (m.actions - prior_action(m.obs, site.comfort, site.actuators)) / scale
+    keep = (np.abs(r) <= 1.0).all(axis=1)
+    return MeasuredTransitions(
+        m.obs[keep], r[keep].astype(np.float32), m.rewards[keep], m.next_obs[keep]
+    )

@@ -91,7 +91,7 @@ def evaluate_state(
         return out, report_markdown(out), True
     members = [load_bundle(d) for d in ensemble.bundle_dirs]
     out = evaluate_agent(
-        load_policy(agent),
+        load_policy(agent, site),
         members[0],
         clean,
         site,

@@ -17,10 +17,11 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from pipeline.control.envs import EnvSource, ZoneVecEnv
-from pipeline.control.episodes import EPISODE_STEPS, measured_transitions
+from pipeline.control.episodes import EPISODE_STEPS, as_residuals, measured_transitions
 from pipeline.control.prior_sac import PriorFn, PriorSAC
 from pipeline.control.replay import HybridReplayBuffer
 from pipeline.control.threads import torch_threads
+from pipeline.hvac import agent_io
 from pipeline.hvac.prior_policy import prior_action
 
 
@@ -61,9 +62,11 @@ class SacConfig:
     """lambda: reward cost per degF of the members' spread of the next temperature"""
     action_support: bool = False
     """hold actions inside the range of the logged actions"""
-    margin_c: float = 0.3
+    margin_c: float = 0.1
     """train against the comfort bounds narrowed by this much on each side (degC), so the
-    learned model's error does not carry the agent out of the real bounds"""
+    learned model's error does not carry the agent out of the real bounds. 0.3 before the rules
+    held the zone 0.15 K under the upper bound: a narrower band than theirs penalised the
+    rules' own operation and pulled the agent to cool more than they do"""
     ent_coef: str = "auto_0.01"
     """SAC's entropy coefficient, tuned from this start: the rewards are O(0.01-0.1) per step,
     so SB3's default start of 1.0 would drown them in the entropy bonus for most of training"""
@@ -72,14 +75,17 @@ class SacConfig:
     prior: str = "rules"
     """policy the actor is regularised towards (`control/prior_sac.py`): `rules` (economizer,
     night flushing, cooling near the upper bound: `hvac/prior_policy.py`) or `none` (plain SAC)"""
-    prior_weight: float = 2.0
+    prior_weight: float = 6.0
     """w of the actor's pull towards the prior (the Q term is normalised to O(1)); 0: none.
-    Chosen on the virtual office's 7 validation days in closed loop on EnergyPlus (never the
-    test days), electric saving against G36 with its economizer at degC*h/day: 0.4 -> 1.0 %
-    at 0.012, 1.0 -> 3.1 % at 0.000, 2.0 -> 3.9 % at 0.000, 4.0 -> 1.3 % at 0.009 (the
-    rules alone 3.1 % at 0.042; margin_c 0.5 at w 0.4: 0.2 %; 0.4 at w 1.0: 2.4 %)"""
+    With the residual (below) the pull is towards a residual of 0, the rules' own action.
+    Chosen with `residual_scale` and `margin_c` on the virtual office's 37 train and validation
+    days in closed loop on EnergyPlus, never the test days (`benchmarks/choose_agent.py`)"""
     prior_noise: float = 0.3
     """std of the Gaussian noise on the prior's actions during the warm-up"""
+    residual_scale: float = 0.3
+    """> 0: the actor's output is a residual on the rules, times this (`hvac/residual.py`); the
+    prior then pulls the residual towards 0, i.e. the action towards the rules'. 0: the actor's
+    output is the action itself (as before)"""
     seed: int = 0
     threads: int = 2
     """torch threads at most; fewer when other work keeps cores busy (`control/threads.py`);
@@ -190,6 +196,8 @@ def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[PriorSAC, ZoneVecEnv]
     env = ZoneVecEnv(source, cfg.num_envs, seed=cfg.seed)
     env.seed(cfg.seed)
     measured = measured_transitions(source.data, source.weights) if cfg.measured_share else None
+    if measured is not None and source.residual_scale > 0.0:
+        measured = as_residuals(measured, source.data.site, source.residual_scale)
     agent = PriorSAC(
         "MlpPolicy",
         env,
@@ -228,6 +236,8 @@ def prior_fn(source: EnvSource, name: str) -> PriorFn | None:
     site = source.data.site
 
     def rules(obs: np.ndarray) -> np.ndarray:
+        if source.residual_scale > 0.0:  # the rules' own action: no residual
+            return np.zeros((np.asarray(obs).reshape(-1, agent_io.N_OBS).shape[0], 3))
         return prior_action(obs, site.comfort, site.actuators)
 
     return rules

@@ -118,6 +118,7 @@ class AgentConfig(dg.Config):
     penalty_per_f: float | None = None
     measured_share: float | None = None
     margin_c: float | None = None
+    residual_scale: float | None = None  # > 0 (the default 0.3): a residual on the rules
     action_support: bool | None = None
     reward: str | None = None
     prior: str | None = None  # "rules" (the default) or "none": plain SAC

@@ -196,7 +196,13 @@ def deployable_controller(
         figure: f"{value} (bar {bar}: {result})" if bar != "—" else value
         for figure, value, bar, result in verdict_rows(gates, controller_evaluation)
     }
-    made = make_bundle(SAC.load(sac_agent.path, device="cpu"), cfg, card, folder)
+    made = make_bundle(
+        SAC.load(sac_agent.path, device="cpu"),
+        cfg,
+        card,
+        folder,
+        float(sac_agent.config.get("residual_scale", 0.0)),
+    )
     gates.append(_bundle_gate(folder, cfg, made["onnx_max_abs_diff"]))
     current = _install_current(folder, name)
     tags = {

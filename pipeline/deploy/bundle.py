@@ -67,7 +67,7 @@ def onnx_matches_torch(agent: Any, path: Path, n: int = 512, seed: int = 0) -> f
     return float(np.abs(got - ref).max())
 
 
-def bundle_spec(site: SiteConfig) -> dict[str, Any]:
+def bundle_spec(site: SiteConfig, residual_scale: float = 0.0) -> dict[str, Any]:
     units = {r: site.points[r].unit for r in INPUT_ROLES}
     for role, si_unit in OUTPUTS.values():
         units[role] = site.points[role].unit if role in site.points else si_unit
@@ -86,6 +86,8 @@ def bundle_spec(site: SiteConfig) -> dict[str, Any]:
         "comfort": site.comfort.model_dump(),
         "actuators": site.actuators.model_dump(),
         "comfort_guard_k": site.control.comfort_guard_k,
+        # > 0: the policy's output is a residual on the rules (hvac/residual.py), times this
+        "residual_scale": residual_scale,
         "units": units,
         "plausible_ranges": {r: list(site.plausible_range(r)) for r in INPUT_ROLES},
         "obs_scaling": {
@@ -112,14 +114,17 @@ def write_checksums(folder: Path) -> None:
     (folder / CHECKSUMS).write_text("".join(f"{sha256(p)}  {p.name}\n" for p in files))
 
 
-def make_bundle(agent: Any, site: SiteConfig, card: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """Write the bundle into `folder` (replaced whole); returns the bundle's own checks."""
+def make_bundle(
+    agent: Any, site: SiteConfig, card: dict[str, Any], folder: Path, residual_scale: float = 0.0
+) -> dict[str, Any]:
+    """Write the bundle into `folder` (replaced whole); returns the bundle's own checks.
+    `residual_scale` > 0: the agent's actions are residuals on the rules (`hvac/residual.py`)."""
     tmp = folder.with_name(folder.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     export_actor_onnx(agent, tmp / "policy.onnx")
     diff = onnx_matches_torch(agent, tmp / "policy.onnx")
-    (tmp / "bundle.json").write_text(json.dumps(bundle_spec(site), indent=1))
+    (tmp / "bundle.json").write_text(json.dumps(bundle_spec(site, residual_scale), indent=1))
     card = {"site": site.site.name, **card, "onnx_max_abs_diff": diff}
     (tmp / "model_card.json").write_text(json.dumps(card, indent=1, default=str))
     (tmp / "model_card.md").write_text(card_markdown(card))

@@ -7,8 +7,9 @@ The shield, in order, on every call (`act` never raises):
 1. the observation: every role present, a number, finite, inside the site's plausible range,
    and a timestamp no older than one step (and not from the future) -> otherwise the
    Guideline-36 fallback decides, and `reasons` says which input failed;
-2. the policy (ONNX): an error or a non-finite output -> the fallback, with the reason;
-   then the comfort guard (`hvac/comfort_guard.py`, the bundle's `comfort_guard_k`): within
+2. the policy (ONNX): an error or a non-finite output -> the fallback, with the reason; a
+   residual policy (the bundle's `residual_scale` > 0) is added to the rules' action
+   (`hvac/residual.py`) as in training; then the comfort guard (`hvac/comfort_guard.py`, the bundle's `comfort_guard_k`): within
    that band of a comfort bound the rules' conditioning when it is the stronger
    (`decided_by` "comfort_guard", with the reason);
 3. whoever decided, the setpoints are clipped to Table 2 by local time, Q_out <= Q_sup and
@@ -39,6 +40,7 @@ from pipeline.hvac.ahu import AhuAction, SiteObservation
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import local_hour, occupied_array
 from pipeline.hvac.comfort_guard import guard
+from pipeline.hvac.residual import on_rules
 from pipeline.site.config import Actuators, Comfort
 from pipeline.site.units import to_si
 
@@ -149,6 +151,8 @@ class DeployedController:
         }  # type: ignore[misc]
         # a bundle of an earlier format carries no guard: 0 is off
         self.guard_band_k = float(spec.get("comfort_guard_k", 0.0))
+        # nor a residual policy: 0 is the policy's own action
+        self.residual_scale = float(spec.get("residual_scale", 0.0))
         self.input_name = session.get_inputs()[0].name
         self.prev = np.zeros(agent_io.N_ACTIONS)
         self.fallback = Guideline36Baseline(
@@ -244,8 +248,11 @@ class DeployedController:
         if a.shape != (agent_io.N_ACTIONS,) or not np.isfinite(a).all():
             reasons.append(f"policy: unusable output {a.tolist()}")
             return None
+        a = np.clip(a, -1.0, 1.0)
+        if self.residual_scale > 0.0:
+            a = on_rules(vec, a, self.comfort, self.limits, self.residual_scale)[0]
         a, why = guard(
-            np.clip(a, -1.0, 1.0),
+            a,
             vec,
             hour,
             o.zone_temp_c,
@@ -380,16 +387,15 @@ def _spec(folder: Path) -> dict[str, Any]:
         ZoneInfo(tz)
     except (ValueError, KeyError, OSError, ZoneInfoNotFoundError) as e:
         raise BundleError(f"{where}: timezone: {tz!r} is not an IANA time zone") from e
-    band = spec.get("comfort_guard_k", 0.0)
-    if (
-        isinstance(band, bool)
-        or not isinstance(band, int | float)
-        or not math.isfinite(band)
-        or not 0.0 <= band <= 2.0
-    ):
-        raise BundleError(
-            f"{where}: comfort_guard_k: expected a number of K in [0, 2], got {band!r}"
-        )
+    for key, what in (("comfort_guard_k", "a number of K"), ("residual_scale", "a number")):
+        value = spec.get(key, 0.0)
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+            or not 0.0 <= value <= 2.0
+        ):
+            raise BundleError(f"{where}: {key}: expected {what} in [0, 2], got {value!r}")
     policy = spec["policy"]
     if not isinstance(policy, str) or "/" in policy or policy in ("", ".", ".."):
         raise BundleError(f"{where}: policy: {policy!r} is not a file name of the bundle")

@@ -1,0 +1,26 @@
+"""The agent's action as a residual on the rules: what runs is the rules' action for the same
+observation plus the policy's output times a scale, held to [-1, 1].
+
+Why: a policy trained in a ~3-minute budget inside a learned model approximates the rules'
+switches (night flush on, coil off, the integrating loop's ramp) with a smooth network and
+ends behind them (measured: 12.0 % electric saving against the rules' 13.4 % on the office's
+train and validation days). On the rules, the untrained policy (output 0) is the rules
+exactly, and training only has to find where to depart from them. The same composition runs
+in the training environment, the closed-loop evaluation and the deployable bundle. Pure numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.hvac.prior_policy import prior_action
+from pipeline.site.config import Actuators, Comfort
+
+
+def on_rules(
+    obs: np.ndarray, residual: np.ndarray, comfort: Comfort, limits: Actuators, scale: float
+) -> np.ndarray:
+    """(N, 3) actions in [-1, 1]: the rules' for the (N, N_OBS) observations plus `scale` times
+    the (N, 3) residuals (each in [-1, 1])."""
+    r = np.clip(np.asarray(residual, dtype=float).reshape(-1, 3), -1.0, 1.0)
+    return np.clip(prior_action(obs, comfort, limits) + scale * r, -1.0, 1.0)
