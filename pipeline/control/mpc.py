@@ -28,11 +28,13 @@ import pandas as pd
 import torch
 
 from pipeline.control.core import apply_action, step_reward
+from pipeline.control.episodes import W_OCC, W_OUT, W_SOLAR
 from pipeline.control.reward import DEFAULT, F_PER_K, RewardWeights
 from pipeline.hvac import agent_io
 from pipeline.hvac.agent_io import setpoints
 from pipeline.hvac.ahu import AhuAction, SiteObservation
 from pipeline.hvac.comfort import local_hour
+from pipeline.hvac.residual import on_rules
 from pipeline.modnn.stepper import StepState, ZoneStepper
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import FEATURES, W_SLICE
@@ -59,6 +61,11 @@ class MpcSettings:
     min_std: float = 0.05
     penalty_per_f: float = 0.05
     """reward cost per degF of the members' spread, as the agent's exploitation guard"""
+    residual_scale: float = 0.3
+    """> 0: the plan is of residuals on the rules, as the agent's actions are
+    (`hvac/residual.py`): each planned step runs the rules' action for that step's predicted
+    state plus this times the plan, so the zero plan is the rules in closed loop and the
+    search departs from them only where the model says it pays; 0: absolute actions"""
     seed: int = 0
 
 
@@ -134,28 +141,49 @@ class MpcController:
         w_all = self._w(rows)
         temps = [np.full(m, temp_c) for _ in self.steppers]
         states = [_expand(st, m) for st in self.states]
-        prev = np.repeat(self.prev[None], m, axis=0)
+        prev = [np.repeat(self.prev[None], m, axis=0) for _ in self.steppers]
         total = np.zeros(m)
         for k in range(h):
-            a = seqs[:, k]
             hour = np.full(m, self.hours[min(rows[k], len(self.hours) - 1)])
             w = np.repeat(w_all[k][None], m, axis=0)
             wt = torch.from_numpy(w).float()
-            nxt, rewards = [], []
+            nxt, rewards, acts = [], [], []
             for i, stepper in enumerate(self.steppers):
+                a = self._action(
+                    seqs[:, k], temps[i], w[:, W_OUT], w[:, W_SOLAR], w[:, W_OCC], hour, prev[i]
+                )
                 air = apply_action(a, self.site, temps[i], w[:, 0], hour)
                 state = stepper.set_temp_c(states[i], torch.from_numpy(temps[i]).float())
                 states[i], p = stepper.step(state, torch.from_numpy(air.zone_load_w).float(), wt)
                 n = p.numpy().astype(float)
                 terms, _ = step_reward(
-                    self.weights, self.site, a, prev, temps[i], w[:, 0], hour, n, air
+                    self.weights, self.site, a, prev[i], temps[i], w[:, 0], hour, n, air
                 )
                 nxt.append(n)
                 rewards.append(terms.total)
+                acts.append(a)
             spread = np.ptp(np.stack(nxt), axis=0)
             total += np.mean(rewards, axis=0) - self.s.penalty_per_f * spread * F_PER_K
-            temps, prev = nxt, a
+            temps, prev = nxt, acts
         return total
+
+    def _action(
+        self,
+        plan: np.ndarray,
+        temp_c: np.ndarray,
+        t_out_c: np.ndarray,
+        solar: np.ndarray,
+        occupancy: np.ndarray,
+        hour: np.ndarray,
+        prev: np.ndarray,
+    ) -> np.ndarray:
+        """(M, 3) actions a planned step runs: the plan itself, or the rules' action for that
+        state and previous action plus the plan as a residual."""
+        if self.s.residual_scale <= 0.0:
+            return plan
+        site = self.site
+        obs = agent_io.observation(temp_c, t_out_c, solar, occupancy, hour, prev, site.comfort)
+        return on_rules(obs, plan, site.comfort, site.actuators, self.s.residual_scale)
 
     def plan_action(self, temp_c: float) -> np.ndarray:
         """The current knot's action; at each knot's start (every `hold` steps) the plan is
@@ -167,7 +195,8 @@ class MpcController:
         mean = np.vstack([self.plan[1:], self.plan[-1:]]) if self.since_replan else self.plan
         self.since_replan = 0
         std = np.full_like(mean, s.init_std)
-        keep = np.zeros_like(mean) + self.prev  # holding the current action: a candidate too
+        # holding the current action is a candidate too; for residuals, the rules' own action
+        keep = np.zeros_like(mean) + (0.0 if s.residual_scale > 0.0 else self.prev)
         for _ in range(s.iterations):
             knots = np.clip(
                 mean + std * self.rng.standard_normal((s.samples, *mean.shape)), -1.0, 1.0
@@ -185,8 +214,16 @@ class MpcController:
         t0 = time.perf_counter()
         row = self._row_of(obs.local_time)
         self._follow(row, obs.zone_temp_c)
-        a = np.clip(self.plan_action(obs.zone_temp_c), -1.0, 1.0)
         hour = local_hour(obs.local_time)
+        a = self._action(
+            np.clip(self.plan_action(obs.zone_temp_c), -1.0, 1.0)[None],
+            np.array([obs.zone_temp_c]),
+            np.array([obs.outdoor_temp_c]),
+            np.array([obs.solar_w_m2]),
+            np.array([float(obs.occupancy)]),
+            np.array([hour]),
+            self.prev[None],
+        )[0]
         action = setpoints(
             a, hour, self.site.comfort, self.site.actuators, obs.zone_temp_c, obs.outdoor_temp_c
         )
