@@ -58,10 +58,11 @@ class PriorSettings:
     flush_airflow_fraction: float = 0.5
     """night-flush airflow as a share of the maximum (the fan's power goes with its cube).
 
-    The margin, gain and pre-start were chosen on the virtual office's train and validation
-    days (2025-07-01 .. 08-06, never the test days) against Guideline 36 with its economizer
-    (`benchmarks/choose_rules.py`): electric saving 6.5 % at 0.078 degC*h/day with the
-    earlier rules (a proportional band and fixed airflow stages), ~12 % at ~0.02 with these."""
+    The margin and gain were chosen on the virtual office's train and validation days
+    (2025-07-01 .. 08-06, never the test days) against Guideline 36 with its economizer
+    (`benchmarks/choose_rules.py`: the largest saving at a tenth of the comfort limit):
+    electric saving 6.5 % at 0.078 degC*h/day with the earlier rules (a proportional band and
+    fixed airflow stages), 13.4 % at 0.004 with these."""
 
 
 SUPPLY_STEPS = 24  # supply temperatures tried between the coldest and 0.5 K under the zone
