@@ -20,8 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import docs_page
-from train_days import handoff, saving, train_validation_plan
+from train_days import handoff, publish, saving, train_validation_plan
 
 from pipeline import paths
 from pipeline.control.build import build_agent, load_policy
@@ -118,15 +117,14 @@ def main() -> int:
     print("\n".join(lines))
     out = {"days": plan.dates, "baseline_electric_kwh": base["electric_kwh"], "rows": table}
     out |= {"chosen": chosen, "configs": args.configs, "seconds": seconds}
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=1))
-    if not args.no_page:
-        docs_page.write(
-            "choose_agent",
-            "The agent's action and training settings, chosen on the train and validation days",
-            {"chosen": chosen, "seconds": round(time.perf_counter() - t0, 1)},
-            notes="\n".join(lines),
-        )
+    publish(
+        args,
+        out,
+        "choose_agent",
+        "The agent's action and training settings, chosen on the train and validation days",
+        {"chosen": chosen, "seconds": round(time.perf_counter() - t0, 1)},
+        lines,
+    )
     return 0
 
 

@@ -15,12 +15,10 @@ the widest (the guard is there for the days validation did not see).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
-import docs_page
-from train_days import handoff, saving, train_validation_plan
+from train_days import handoff, publish, saving, train_validation_plan
 
 from pipeline.control.closed_loop import baselines, kpis, run_on_site
 from pipeline.hvac.policy_controller import PolicyController
@@ -98,15 +96,13 @@ def main() -> int:
         "chosen": chosen,
         "agent": agent.key,
     }
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=1))
-    if args.no_page:
-        return 0
-    docs_page.write(
+    publish(
+        args,
+        out,
         "choose_comfort_guard",
         "The comfort guard's band, chosen on the train and validation days",
         {"chosen": chosen, "agent": agent.key, "seconds": round(time.perf_counter() - t0, 1)},
-        notes="\n".join(lines),
+        lines,
     )
     return 0
 

@@ -15,13 +15,11 @@ limit (the test days can be hotter than any validation day: the margin is for th
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
 
-import docs_page
-from train_days import saving, train_validation_plan
+from train_days import publish, saving, train_validation_plan
 
 from pipeline.control.closed_loop import baselines, kpis, run_on_site
 from pipeline.hvac.policy_controller import PolicyController
@@ -98,15 +96,14 @@ def main() -> int:
         "rows": table,
         "chosen": pick,
     }
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=1))
-    if not args.no_page:
-        docs_page.write(
-            "choose_rules",
-            "The rules' cooling loop, chosen on the train and validation days",
-            {"chosen": pick, "seconds": round(time.perf_counter() - t0, 1)},
-            notes="\n".join(lines),
-        )
+    publish(
+        args,
+        out,
+        "choose_rules",
+        "The rules' cooling loop, chosen on the train and validation days",
+        {"chosen": pick, "seconds": round(time.perf_counter() - t0, 1)},
+        lines,
+    )
     return 0
 
 

@@ -3,10 +3,14 @@ a setting (never on the test days). Shared by choose_rules.py and choose_comfort
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
+
+import docs_page
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -25,6 +29,21 @@ def handoff(asset: str, site: str) -> object:
 
 def saving(agent: float, base: float) -> float:
     return round(1.0 - agent / base, 4)
+
+
+def publish(
+    args: argparse.Namespace,
+    out: dict[str, Any],
+    page: str,
+    title: str,
+    results: dict[str, Any],
+    lines: list[str],
+) -> None:
+    """The chooser's JSON (`--json`) and, unless `--no-page`, its docs page with the table."""
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1))
+    if not args.no_page:
+        docs_page.write(page, title, results, notes="\n".join(lines))
 
 
 def train_validation_plan(site: SiteConfig, site_file: str) -> EvaluationPlan:
