@@ -103,9 +103,12 @@ bench: $(STAMP)
 
 # Mutation testing of the modules that decide what ships or what is counted (pyproject's
 # [tool.mutmut]); not part of `make test`. The shield's test bundle is made once per run.
+# One OpenMP thread: mutmut forks each mutant's test run from a process whose torch already
+# started its thread pool, and a forked child then waits for those threads forever (measured:
+# the shield's equivalent mutants "timed out" at 0 s of CPU; with one thread they survive).
 mutation: $(STAMP)
 	rm -rf mutants $(STATE)/mutation-cache && mkdir -p $(STATE)/mutation-cache
-	THERMOPILOT_TEST_CACHE=$(STATE)/mutation-cache $(BIN)/mutmut run
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 THERMOPILOT_TEST_CACHE=$(STATE)/mutation-cache $(BIN)/mutmut run
 	$(BIN)/python tools/mutation_report.py --json $(STATE)/mutation.json
 
 clean-state:
