@@ -72,6 +72,11 @@ BAD = [
     ("plausible_ranges.zone_temp", [50, 0], "plausible_ranges.zone_temp: expected [low, high]"),
     ("plausible_ranges.solar", [0, float("inf")], "plausible_ranges.solar"),
     ("policy", "../policy.onnx", "policy: '../policy.onnx' is not a file name"),
+    ("policy", "", "policy: '' is not a file name of the bundle"),
+    ("policy", ".", "policy: '.' is not a file name of the bundle"),
+    ("policy", "..", "policy: '..' is not a file name of the bundle"),
+    ("units", ["degF"], "units and plausible_ranges must be objects"),
+    ("plausible_ranges", "wide", "units and plausible_ranges must be objects"),
     ("actuators", KeyError, "missing key(s) actuators"),
     ("comfort_guard_k", -0.1, "comfort_guard_k: expected a number of K in [0, 2], got -0.1"),
     ("comfort_guard_k", float("nan"), "comfort_guard_k: expected a number of K in [0, 2]"),
@@ -82,6 +87,11 @@ BAD = [
     ("residual_scale", float("inf"), "residual_scale: expected a number in [0, 2], got inf"),
     ("residual_scale", "0.3", "residual_scale: expected a number in [0, 2], got '0.3'"),
     ("residual_scale", False, "residual_scale: expected a number in [0, 2], got False"),
+    ("residual_scale", 2.0001, "residual_scale: expected a number in [0, 2], got 2.0001"),
+    # strict: a number written as text is refused, in the actuators as in the comfort table
+    ("actuators.supply_temp_max_c", "32", "actuators.supply_temp_max_c: Input should be a valid"),
+    # a rule across fields has no field of its own: it is named as the table's value
+    ("actuators.supply_temp_min_c", 40.0, "actuators.value: Value error, supply_temp_min_c"),
 ]
 
 
@@ -90,6 +100,47 @@ def test_bad_content_refuses_to_load_in_one_line(bundle, tmp_path, key, value, n
     with pytest.raises(BundleError) as e:
         load_controller(_copy(bundle, tmp_path, _set(key, value)))
     assert named in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_every_missing_key_is_named_and_the_bounds_end_values_load(bundle, tmp_path) -> None:
+    def drop_two(spec: dict) -> None:
+        del spec["actuators"], spec["units"]
+
+    with pytest.raises(BundleError, match=r"missing key\(s\) actuators, units$"):
+        load_controller(_copy(bundle, tmp_path / "a", drop_two))
+    both = _copy(bundle, tmp_path / "b", lambda s: s.update(comfort_guard_k=2.0, residual_scale=2))
+    loaded = load_controller(both)  # [0, 2] holds its ends
+    assert (loaded.guard_band_k, loaded.residual_scale) == (2.0, 2.0)
+
+
+def test_the_fallback_runs_with_the_bundles_own_bounds(bundle, tmp_path) -> None:
+    """A bundle whose comfort band and actuators differ from the defaults: its fallback is
+    Guideline 36 with those, not with the defaults."""
+    import datetime as dt
+
+    from pipeline.hvac.ahu import SiteObservation
+    from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
+    from pipeline.site.config import Actuators, Comfort
+
+    def change(spec: dict) -> None:
+        spec["comfort"].update(occupied_low_c=22.5, occupied_high_c=25.0)
+        spec["actuators"].update(supply_airflow_max_m3s=0.2, supply_airflow_min_occupied_m3s=0.05)
+
+    c = load_controller(_copy(bundle, tmp_path, change))
+    comfort, limits = Comfort(**c.spec["comfort"]), Actuators(**c.spec["actuators"])
+    assert comfort != Comfort() and limits != Actuators()
+    g36 = Guideline36Baseline(BaselineSettings(comfort=comfort, limits=limits))
+    stale = dt.datetime(2025, 7, 15, 10, 0)  # two hours before NOW in New York: stale
+    for zone_f in (70.0, 75.0, 77.0, 79.0):
+        out = c.act(GOOD | {"zone_temp": zone_f, "timestamp": stale.isoformat()}, now=NOW)
+        assert out["decided_by"] == "fallback"
+        zone_c = (zone_f - 32.0) / 1.8
+        obs = SiteObservation(
+            stale.replace(tzinfo=c.tz), zone_c, (GOOD["outdoor_temp"] - 32.0) / 1.8, 420.0, 3
+        )
+        fb = g36.act(obs)
+        assert out["supply_airflow_m3s"] == pytest.approx(fb.supply_airflow_m3s, abs=1e-9)
+        assert out["supply_temp_c"] == pytest.approx(fb.supply_temp_c, abs=1e-9)
 
 
 def test_a_bundle_without_the_guard_key_loads_with_the_guard_off(bundle, tmp_path) -> None:
@@ -105,6 +156,12 @@ def test_a_bundle_without_the_guard_key_loads_with_the_guard_off(bundle, tmp_pat
 
 
 def test_a_list_for_bundle_json_and_a_corrupt_policy_refuse(bundle, tmp_path) -> None:
+    text = _copy(bundle, tmp_path / "t", resum=False)
+    (text / "bundle.json").write_text('{"policy": "policy.onnx",')
+    (text / "SHA256SUMS").unlink()
+    write_checksums(text)
+    with pytest.raises(BundleError, match=r"bundle\.json: not JSON \(Expecting"):
+        load_controller(text)
     out = _copy(bundle, tmp_path, resum=False)
     (out / "bundle.json").write_text("[1, 2]")
     (out / "SHA256SUMS").unlink()

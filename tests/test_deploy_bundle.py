@@ -270,6 +270,7 @@ def test_act_is_sb3s_predict_on_valid_observations(made, utc_hour: int) -> None:
             controller.guard_band_k,
         )
         assert out["decided_by"] == ("policy" if why is None else "comfort_guard"), out
+        assert out["reasons"] == ([] if why is None else [f"comfort guard: {why}"])
         want = setpoints(
             a, hour, controller.comfort, controller.limits, site.zone_temp_c, site.outdoor_temp_c
         )
