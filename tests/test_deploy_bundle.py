@@ -276,6 +276,14 @@ def test_act_is_sb3s_predict_on_valid_observations(made, utc_hour: int) -> None:
         )
         got = (want.supply_airflow_m3s, want.outdoor_airflow_m3s, want.supply_temp_c)
         assert _decision(out) == pytest.approx(got, abs=1e-4)  # float32 ONNX vs torch
+        # `clipped`: what the action asked for, at this hour's occupancy, against what runs
+        occupied = occupied_array(np.array([hour]), controller.comfort)
+        asked = agent_io.to_setpoints(
+            a, controller.limits, site.zone_temp_c, site.outdoor_temp_c, occupied
+        )
+        cut = any(abs(float(x[0]) - y) > 1e-4 for x, y in zip(asked, got, strict=True))
+        if cut or not any(abs(float(x[0]) - y) > 1e-12 for x, y in zip(asked, got, strict=True)):
+            assert out["clipped"] == cut, (asked, got)  # ONNX's float32 aside
         prev = a
 
 
@@ -483,3 +491,57 @@ def test_the_registered_pyfunc_has_its_signature_and_decides_like_act(
     want = load_controller(bundle_dir).act(obs)
     assert got["decided_by"].iloc[0] == want["decided_by"] != "fallback"
     assert got["supply_temp_c"].iloc[0] == pytest.approx(want["supply_temp_c"])
+
+
+def test_a_failed_input_uses_its_last_good_reading(bundle_dir: Path) -> None:
+    """A zone temperature that fails after a good one: the fallback decides on the last good
+    reading (a hot zone: cooling), not on the mid-band stand-in kept for a first failure."""
+    controller = load_controller(bundle_dir)
+    hot = GOOD | {"zone_temp": 80.0}
+    controller.act(hot, now=NOW)
+    out = controller.act(GOOD | {"zone_temp": float("nan")}, now=NOW)
+    assert out["decided_by"] == "fallback"
+    g36 = Guideline36Baseline(
+        BaselineSettings(comfort=controller.comfort, limits=controller.limits)
+    )
+    site = _site_obs(controller, hot, NOW)
+    g36.act(site)  # the same two steps, in order (the PI loops have state)
+    fb = g36.act(site)
+    want = _clipped(
+        (fb.supply_airflow_m3s, fb.outdoor_airflow_m3s, fb.supply_temp_c), controller, site
+    )
+    assert _decision(out) == pytest.approx(want, abs=1e-6)
+    assert out["supply_airflow_m3s"] > controller.limits.supply_airflow_min_occupied_m3s
+
+
+def test_a_naive_clock_is_the_sites_wall_clock(bundle_dir: Path) -> None:
+    """`now` without a zone is read in the bundle's time zone: 12:00 naive is 12:00 in New
+    York, where the observation of 11:55 is fresh, so the policy decides."""
+    controller = load_controller(bundle_dir)
+    out = controller.act(GOOD, now=dt.datetime(2025, 7, 15, 12, 0))
+    assert out["decided_by"] in ("policy", "comfort_guard") and not any(
+        r.startswith(("timestamp", "internal")) for r in out["reasons"]
+    ), out["reasons"]
+
+
+def test_after_a_fallback_the_previous_action_is_the_fallbacks_setpoints(
+    bundle_dir: Path,
+) -> None:
+    """The previous action the policy sees next is the fallback's setpoints read back as an
+    action at the hour's occupancy."""
+    controller = load_controller(bundle_dir)
+    stale = GOOD | {"timestamp": "2025-07-15T09:00:00"}
+    out = controller.act(stale, now=NOW)
+    assert out["decided_by"] == "fallback"
+    site = _site_obs(controller, stale, dt.datetime(2025, 7, 15, 13, 0, tzinfo=dt.UTC))
+    g36 = Guideline36Baseline(
+        BaselineSettings(comfort=controller.comfort, limits=controller.limits)
+    )
+    fb = g36.act(site)
+    raw = [(fb.supply_airflow_m3s, fb.outdoor_airflow_m3s, fb.supply_temp_c)]
+    occupied = occupied_array(np.array([local_hour(site.local_time)]), controller.comfort)
+    assert bool(occupied[0])
+    want = agent_io.from_setpoints(
+        raw, controller.limits, site.zone_temp_c, site.outdoor_temp_c, occupied
+    )[0]
+    assert np.allclose(controller.prev, np.clip(want, -1, 1), atol=1e-9)
