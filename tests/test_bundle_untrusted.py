@@ -302,3 +302,30 @@ def test_any_bundle_json_loads_safely_or_refuses(bundle, tmp_path_factory, chang
     assert 0.0 <= q <= lim.supply_airflow_max_m3s and 0.0 <= q_out <= q + 1e-12
     assert lim.supply_temp_min_c <= t <= lim.supply_temp_max_c
     shutil.rmtree(tmp)
+
+
+def test_read_file_holds_its_limit_to_the_byte_and_names_what_fails(tmp_path) -> None:
+    from pipeline.deploy.runtime import read_file
+
+    f = tmp_path / "f.json"
+    f.write_bytes(b"x" * 100)
+    assert read_file(f, limit=100) == b"x" * 100  # exactly the limit: read whole
+    with pytest.raises(BundleError) as e:
+        read_file(f, limit=99)
+    assert str(e.value) == f"{f}: 100 bytes, more than a bundle file may hold (99)"
+    with pytest.raises(BundleError) as e:
+        read_file(tmp_path / "gone.json")
+    assert str(e.value) == f"{tmp_path / 'gone.json'}: missing"
+    with pytest.raises(BundleError) as e:
+        read_file(f / "below")  # a file's name used as a folder: not a directory
+    assert str(e.value) == f"{f / 'below'}: cannot be read (Not a directory)"
+
+
+def test_a_bundle_without_output_units_answers_in_si(bundle, tmp_path) -> None:
+    def drop(spec: dict) -> None:
+        for role in ("supply_airflow", "outdoor_airflow", "supply_temp"):
+            spec["units"].pop(role, None)
+
+    out = load_controller(_copy(bundle, tmp_path, drop)).act(GOOD, now=NOW)
+    assert (out["supply_airflow_unit"], out["supply_temp_unit"]) == ("m3/s", "degC")
+    assert out["supply_airflow"] == out["supply_airflow_m3s"]
