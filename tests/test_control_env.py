@@ -44,6 +44,47 @@ def test_action_violation_counts_cfm_and_degf_removed_by_the_clip() -> None:
     assert f == pytest.approx([2.8 * 1.8])
 
 
+def test_action_violation_adds_both_airflows_cuts_and_pairs_only_equal_lengths() -> None:
+    # both airflows cut (Q_sup raised to its minimum, Q_out lowered to Q_max): the sum counts
+    cfm, f = R.action_violation(([0.05], [0.30], [35.0]), ([0.09], [0.28], [32.2]))
+    assert cfm == pytest.approx([(0.04 + 0.02) * 2118.880003])
+    assert f == pytest.approx([2.8 * 1.8])
+    with pytest.raises(ValueError):  # three setpoints against two: not a pair of actions
+        R.action_violation(([0.05], [0.30], [35.0]), ([0.09], [0.28]))
+
+
+def test_smoothness_is_the_sum_of_absolute_changes_for_one_step_or_many() -> None:
+    a, prev = [0.5, -0.5, 0.2], [0.1, 0.3, -0.4]
+    assert R.smoothness([a], [prev]) == pytest.approx([0.4 + 0.8 + 0.6])
+    assert R.smoothness(a, prev) == pytest.approx(0.4 + 0.8 + 0.6)  # one step's (3,) action
+
+
+def test_the_bonus_and_the_action_term_inside_the_bounds() -> None:
+    """Inside the bounds: no clip earns the bonus; a clip of an airflow and of the supply
+    temperature loses it and costs r2 per CFM plus r2 per degF."""
+    w = R.PAPER
+    common = {
+        "temp_c": np.array([23.0]),
+        "low_c": np.array([21.7]),
+        "high_c": np.array([24.0]),
+        "coil_load_w": np.array([0.0]),
+        "action": np.array([[0.0, 0.0, 0.0]]),
+        "prev_action": np.array([[0.0, 0.0, 0.0]]),
+    }
+    ok = (np.array([0.1]), np.array([0.02]), np.array([14.0]))
+    clean = R.reward_terms(w, wanted=ok, applied=ok, **common)
+    assert clean.bonus == pytest.approx([w.bonus]) and clean.action == pytest.approx([0.0])
+    cut = R.reward_terms(
+        w,
+        wanted=(np.array([0.05]), np.array([0.02]), np.array([35.0])),
+        applied=(np.array([0.09]), np.array([0.02]), np.array([32.2])),
+        **common,
+    )
+    assert cut.bonus == pytest.approx([0.0])
+    want = w.action_airflow * 0.04 * 2118.880003 + w.action_temp * 2.8 * 1.8
+    assert cut.action == pytest.approx([want])
+
+
 def test_energy_airflow_bonus_and_smoothness() -> None:
     assert R.energy_kw([-2500.0, 1200.0]) == pytest.approx([2.5, 1.2])  # cooling costs too
     assert R.airflow_cfm([0.1]) == pytest.approx([211.8880003])
@@ -93,7 +134,7 @@ def test_the_electric_energy_term_is_the_metered_power() -> None:
     }
     assert R.reward_terms(R.DEFAULT, **common).energy == pytest.approx([-0.24 * 1.25])
     assert R.reward_terms(R.PAPER, **common).energy == pytest.approx([-1e-4 * 3.0])
-    with pytest.raises(ValueError, match="electric power"):
+    with pytest.raises(ValueError, match="^electric energy basis needs the step's electric power$"):
         R.reward_terms(R.DEFAULT, **(common | {"electric_w": None}))
 
 
