@@ -1,15 +1,16 @@
 """Choose the agent's action parametrisation and training settings (control/sac.py SacConfig:
-residual_scale, margin_c, prior_weight) on the days the agent is trained and validated on,
-never the test days: each setting's agent is trained in the demo state's ensemble, then run in
-closed loop on the virtual site over the train and validation spans (with the site's comfort
-guard), beside Guideline 36 with its economizer and the rules alone.
+prior, the hand rules or its teacher; residual_scale, margin_c, prior_weight) on the days the
+agent is trained and validated on, never the test days: each setting's agent is trained in the
+demo state's ensemble, then run in closed loop on the virtual site over the train and
+validation spans (with the site's comfort guard), beside Guideline 36 with its economizer, the
+hand rules alone and, for an agent with a teacher, that teacher alone (what SAC adds to it).
 
     .venv/bin/python benchmarks/choose_agent.py [--site sites/virtual_office.toml]
         [--configs JSON] [--json PATH] [--no-page]
 
 Run after `make demo` (it reads the demo's state; the agents are cached under
 state/choose_agent/). `--configs` is an object of label -> SacConfig fields; the default is
-the grid below. The choice: the largest electric saving at the comfort rule.
+the grid below. The choice: the agent with the largest electric saving at the comfort rule.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from typing import Any
 from train_days import handoff, publish, saving, train_validation_plan
 
 from pipeline import paths
-from pipeline.control.build import build_agent, load_policy
+from pipeline.control.build import agent_rules, build_agent, load_policy
 from pipeline.control.closed_loop import baselines, kpis, run_on_site
 from pipeline.control.sac import SacConfig
 from pipeline.defs.handoff import clean_frame
@@ -32,20 +33,10 @@ from pipeline.hvac.prior_policy import prior_action
 from pipeline.site.config import load_site
 
 GRID: dict[str, dict[str, Any]] = {
-    "absolute, margin 0.3, w 2 (before)": {
-        "residual_scale": 0.0,
-        "margin_c": 0.3,
-        "prior_weight": 2.0,
-    },
-    "absolute, margin 0.1, w 2": {"residual_scale": 0.0, "margin_c": 0.1, "prior_weight": 2.0},
-    "residual 0.3, margin 0.3, w 2": {"residual_scale": 0.3, "margin_c": 0.3, "prior_weight": 2.0},
-    "residual 0.3, margin 0.1, w 2": {"residual_scale": 0.3, "margin_c": 0.1, "prior_weight": 2.0},
-    "residual 0.15, margin 0.1, w 2": {
-        "residual_scale": 0.15,
-        "margin_c": 0.1,
-        "prior_weight": 2.0,
-    },
-    "residual 0.3, margin 0.1, w 6": {"residual_scale": 0.3, "margin_c": 0.1, "prior_weight": 6.0},
+    # the earlier choice: a residual on the hand rules, pulled towards them
+    "on the hand rules, margin 0.1 (before)": {"prior": "rules"},
+    "on its teacher, margin 0.1": {},
+    "on its teacher, margin 0": {"margin_c": 0.0},
 }
 
 
@@ -71,6 +62,7 @@ def main() -> int:
     )
     runs = {"rules alone": kpis(run_on_site(rules, site, plan), site)}
     seconds: dict[str, float] = {}
+    teachers: dict[str, Any] = {}
     for label, fields in args.configs.items():
         t1 = time.perf_counter()
         ref = build_agent(
@@ -83,10 +75,23 @@ def main() -> int:
             table_ref.sha256,  # type: ignore[attr-defined]
             report=lambda line: None,
         )
+        rules = agent_rules(ref)
         agent = PolicyController(
-            load_policy(ref, site), site.comfort, site.actuators, site.control.comfort_guard_k
+            load_policy(ref, site),
+            site.comfort,
+            site.actuators,
+            site.control.comfort_guard_k,
+            rules,
         )
         runs[label] = kpis(run_on_site(agent, site, plan), site)
+        if rules is not None:  # what SAC adds to its teacher: the teacher alone, beside it
+            alone = PolicyController(
+                lambda o, s=rules: prior_action(o, site.comfort, site.actuators, s),
+                site.comfort,
+                site.actuators,
+            )
+            runs[f"{label}: its teacher alone"] = kpis(run_on_site(alone, site, plan), site)
+            teachers[label] = ref.teacher["settings"]  # type: ignore[index]
         seconds[label] = round(time.perf_counter() - t1, 1)
         print(f"  {label}: done ({time.perf_counter() - t0:.0f} s)", flush=True)
     table = [
@@ -98,7 +103,11 @@ def main() -> int:
         }
         for label, k in runs.items()
     ]
-    ok = [r for r in table[1:] if r["violation_ch_per_day"] <= limit]
+    ok = [
+        r
+        for r in table[1:]
+        if r["violation_ch_per_day"] <= limit and r["controller"] in args.configs
+    ]
     chosen = max(ok, key=lambda r: r["saving_fraction"])["controller"] if ok else None
     lines = [
         f"{plan.days} train and validation days {plan.dates[0]} .. {plan.dates[-1]}; G36 with "
@@ -116,7 +125,7 @@ def main() -> int:
         )
     print("\n".join(lines))
     out = {"days": plan.dates, "baseline_electric_kwh": base["electric_kwh"], "rows": table}
-    out |= {"chosen": chosen, "configs": args.configs, "seconds": seconds}
+    out |= {"chosen": chosen, "configs": args.configs, "seconds": seconds, "teachers": teachers}
     publish(
         args,
         out,

@@ -88,6 +88,26 @@ BAD = [
     ("residual_scale", "0.3", "residual_scale: expected a number in [0, 2], got '0.3'"),
     ("residual_scale", False, "residual_scale: expected a number in [0, 2], got False"),
     ("residual_scale", 2.0001, "residual_scale: expected a number in [0, 2], got 2.0001"),
+    # the settings of the rules a residual is on (its teacher's), each in its range
+    (
+        "rules",
+        {"coast_minutes": -1.0},
+        "rules.coast_minutes: expected a number in [0, 240], got -1.0",
+    ),
+    ("rules", {"heat_above_low_k": 0.0}, "rules.heat_above_low_k: expected a number in [0.01, 5]"),
+    (
+        "rules",
+        {"cool_margin_k": True},
+        "rules.cool_margin_k: expected a number in [0, 2], got True",
+    ),
+    ("rules", {"cool_margin_k": float("nan")}, "rules.cool_margin_k: expected a number in [0, 2]"),
+    (
+        "rules",
+        {"prestart_hours": "1"},
+        "rules.prestart_hours: expected a number in [0, 12], got '1'",
+    ),
+    ("rules", {"magic": 1.0}, "rules.magic: not a setting of the rules (cool_margin_k, "),
+    ("rules", [0.1], "rules: expected an object of settings, got [0.1]"),
     # strict: a number written as text is refused, in the actuators as in the comfort table
     ("actuators.supply_temp_max_c", "32", "actuators.supply_temp_max_c: Input should be a valid"),
     # a rule across fields has no field of its own: it is named as the table's value

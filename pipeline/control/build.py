@@ -21,6 +21,7 @@ from pipeline.control.episodes import EpisodeData, episode_data, logged_rows
 from pipeline.control.refs import AgentRef, EnsembleRef, config_key
 from pipeline.control.reward import PRESETS, RewardTerms, term_scales
 from pipeline.control.sac import SacConfig, train_agent
+from pipeline.control.teacher import TeacherGrid
 from pipeline.hvac.prior_policy import PriorSettings
 from pipeline.hvac.residual import on_rules
 from pipeline.modnn.io import load_bundle, save_bundle
@@ -149,6 +150,8 @@ def build_agent(
     """Train SAC in the ensemble (or reuse the cached agent of the same inputs)."""
     # the rules the actor is pulled towards are part of what the agent is made of
     prior = dataclasses.asdict(PriorSettings()) if cfg.prior != "none" else None
+    if cfg.prior == "teacher":  # and the grid its teacher is searched over
+        prior = {"rules": prior, "teacher_grid": dataclasses.asdict(TeacherGrid())}
     key = config_key(
         cfg.to_dict(), ensemble.key, ensemble.seeds, spans.to_dict(), data_sha256, prior
     )
@@ -165,6 +168,8 @@ def build_agent(
     agent, training = train_agent(source, cfg, report=lambda row: report(_progress(row, cfg)))
     seconds = time.perf_counter() - t0
     report(f"sac_agent: torch threads {training.threads_why}")
+    if training.teacher:
+        report(f"sac_agent: {teacher_line(training.teacher)}")
     if training.checkpoint:
         c = training.checkpoint
         report(
@@ -192,6 +197,7 @@ def build_agent(
         checkpoint=training.checkpoint,
         threads=training.threads,
         threads_why=training.threads_why,
+        teacher=training.teacher,
     )
     meta.write_text(json.dumps(ref.to_dict(), indent=1, default=str))
     return ref
@@ -216,19 +222,34 @@ def _progress(row: dict[str, Any], cfg: SacConfig) -> str:
     )
 
 
+def teacher_line(teacher: dict[str, Any]) -> str:
+    s = teacher["settings"]
+    return (
+        f"teacher: the rules held {s['cool_margin_k']:g} K under the upper bound, cooled "
+        f"{s['prestart_hours']:g} h before occupancy, coasting {s['coast_minutes']:g} min at "
+        f"its end (held-out return {teacher['held_out_return']:.2f}; the hand rules "
+        f"{teacher['rules_held_out_return']:.2f})"
+    )
+
+
+def agent_rules(ref: AgentRef) -> PriorSettings | None:
+    """The settings of the rules the agent runs on: its teacher's, or None (the hand rules)."""
+    return PriorSettings(**ref.teacher["settings"]) if ref.teacher else None
+
+
 def load_policy(ref: AgentRef, site: SiteConfig) -> Callable[[np.ndarray], np.ndarray]:
     """The agent as a policy over observations: its own output, or for a residual agent
-    (`residual_scale` > 0) that output on the site's rules, as it was trained."""
+    (`residual_scale` > 0) that output on the rules it was trained on (`agent_rules`)."""
     from stable_baselines3 import SAC
 
     agent = SAC.load(ref.path, device="cpu")
-    scale = float(ref.config.get("residual_scale", 0.0))
+    scale, rules = float(ref.config.get("residual_scale", 0.0)), agent_rules(ref)
     if scale <= 0.0:
         return lambda obs: agent.predict(obs, deterministic=True)[0]
 
     def policy(obs: np.ndarray) -> np.ndarray:
         residual = agent.predict(obs, deterministic=True)[0]
-        return on_rules(obs, residual, site.comfort, site.actuators, scale)
+        return on_rules(obs, residual, site.comfort, site.actuators, scale, rules)
 
     return policy
 

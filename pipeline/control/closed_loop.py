@@ -34,7 +34,7 @@ from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import bounds_array, local_hour, occupied_array
 from pipeline.hvac.energy import Plant
 from pipeline.hvac.policy_controller import Policy, PolicyController
-from pipeline.hvac.prior_policy import prior_action
+from pipeline.hvac.prior_policy import PriorSettings, prior_action
 from pipeline.modnn.stepper import ZoneStepper
 from pipeline.modnn.train import ModelBundle
 from pipeline.modnn.windows import FEATURES, Spans, X
@@ -254,14 +254,17 @@ def evaluate_agent(
     ensemble: list[ModelBundle] | None = None,
     mpc: MpcSettings | None = None,
     report: Callable[[str], None] = lambda line: None,
+    rules: PriorSettings | None = None,
 ) -> dict[str, Any]:
     """The evaluate-controller JSON contract (docs/control.md). With `ensemble`, the
-    model-predictive peer (`control/mpc.py`, over those members) runs as one more row."""
+    model-predictive peer (`control/mpc.py`, over those members) runs as one more row.
+    `rules`: the settings of the rules the agent runs on (its comfort guard's; None: the hand
+    rules, which the `prior_rules` row always is)."""
     band = site.control.comfort_guard_k
     agents: list[PolicyController] = []  # the on-site run's, for the comfort guard's share
 
     def agent() -> PolicyController:
-        agents.append(PolicyController(policy, site.comfort, site.actuators, band))
+        agents.append(PolicyController(policy, site.comfort, site.actuators, band, rules))
         return agents[-1]
 
     controllers: dict[str, Any] = {"agent": agent}

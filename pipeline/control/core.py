@@ -24,6 +24,7 @@ from pipeline.hvac import agent_io
 from pipeline.hvac.ahu import clip_arrays, coil_deadband, mixed_temp_c, supply_load_w
 from pipeline.hvac.comfort import bounds_array, occupied_array
 from pipeline.hvac.energy import Plant, electric_power_w
+from pipeline.hvac.prior_policy import PriorSettings
 from pipeline.hvac.residual import on_rules
 from pipeline.modnn.stepper import StepState, ZoneStepper
 from pipeline.modnn.train import ModelBundle
@@ -110,6 +111,7 @@ class ZoneCore:
     seed: int = 0
     margin_c: float = 0.0  # comfort bounds narrowed by this in the reward (see step_reward)
     residual_scale: float = 0.0  # > 0: actions are residuals on the rules (hvac/residual.py)
+    rules: PriorSettings | None = None  # the rules' settings (None: the hand rules)
 
     def __post_init__(self) -> None:
         if not self.bundles:
@@ -179,7 +181,7 @@ class ZoneCore:
         a = np.clip(np.asarray(action, dtype=float).reshape(self.num_envs, -1), -1.0, 1.0)
         if self.residual_scale > 0.0:
             site = self.data.site
-            a = on_rules(self.obs, a, site.comfort, site.actuators, self.residual_scale)
+            a = on_rules(self.obs, a, site.comfort, site.actuators, self.residual_scale, self.rules)
         if self.support is not None:
             a = np.clip(a, *self.support)
         rows = self.starts + self.t

@@ -24,6 +24,7 @@ from pipeline.control.core import StepOutput, ZoneCore
 from pipeline.control.episodes import EPISODE_STEPS, EpisodeData
 from pipeline.control.reward import DEFAULT, RewardWeights
 from pipeline.hvac import agent_io
+from pipeline.hvac.prior_policy import PriorSettings
 from pipeline.modnn.train import ModelBundle
 
 ENV_ID = "ThermoPilot/Zone-v0"
@@ -39,6 +40,7 @@ class EnvSource:
     margin_c: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
     residual_scale: float = 0.0
+    rules: PriorSettings | None = None  # what a residual is on (None: the hand rules)
 
     def core(self, num_envs: int, seed: int = 0) -> ZoneCore:
         return ZoneCore(
@@ -51,6 +53,7 @@ class EnvSource:
             seed,
             self.margin_c,
             self.residual_scale,
+            self.rules,
         )
 
 

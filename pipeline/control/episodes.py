@@ -11,6 +11,7 @@ span). No episode touches the test span that the closed-loop evaluation uses.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -21,6 +22,9 @@ from pipeline.hvac import agent_io
 from pipeline.hvac.comfort import occupied_array
 from pipeline.modnn.windows import FEATURES, OCC, SOLAR, T_OUT, W_SLICE, Spans, X, segment_ids
 from pipeline.site.config import SiteConfig
+
+if TYPE_CHECKING:
+    from pipeline.hvac.prior_policy import PriorSettings
 
 EPISODE_STEPS = 2 * STEPS_PER_DAY  # paper Table A2: 2-day episodes
 # columns of the disturbance rows (features[:, W_SLICE]), named from the window layout
@@ -184,13 +188,16 @@ def measured_transitions(data: EpisodeData, weights: RewardWeights) -> MeasuredT
     return MeasuredTransitions(obs, act.astype(np.float32), rewards.astype(np.float32), nxt)
 
 
-def as_residuals(m: MeasuredTransitions, site: SiteConfig, scale: float) -> MeasuredTransitions:
+def as_residuals(
+    m: MeasuredTransitions, site: SiteConfig, scale: float, rules: PriorSettings | None = None
+) -> MeasuredTransitions:
     """The logged transitions for an agent whose actions are residuals on the rules
     (`hvac/residual.py`): each logged action as (action - rules) / scale, keeping only the
     transitions whose residual lies inside [-1, 1] (the others no residual can take)."""
-    from pipeline.hvac.prior_policy import prior_action
+    from pipeline.hvac.prior_policy import PriorSettings, prior_action
 
-    r = (m.actions - prior_action(m.obs, site.comfort, site.actuators)) / scale
+    base = prior_action(m.obs, site.comfort, site.actuators, rules or PriorSettings())
+    r = (m.actions - base) / scale
     keep = (np.abs(r) <= 1.0).all(axis=1)
     return MeasuredTransitions(
         m.obs[keep], r[keep].astype(np.float32), m.rewards[keep], m.next_obs[keep]

@@ -76,7 +76,7 @@ def evaluate_state(
 ) -> tuple[dict[str, Any], str, bool]:
     """(the evaluation JSON, its report page, whether it came from the cache). `fleet_site`
     (a virtual_site.fleet.FleetSite): run that building, in its climate, with its gains."""
-    from pipeline.control.build import load_policy
+    from pipeline.control.build import agent_rules, load_policy
     from pipeline.control.refs import config_key
     from pipeline.modnn.io import load_bundle
 
@@ -99,6 +99,7 @@ def evaluate_state(
         training_range(clean, rw),
         ensemble=members,
         report=report or (lambda line: None),
+        rules=agent_rules(agent),
     )
     out["comfort_limit_ch_per_day"] = comfort_limit(out, site)
     out |= comfort_days(out)

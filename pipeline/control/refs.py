@@ -54,6 +54,8 @@ class AgentRef:
     checkpoint: dict[str, Any] | None = None
     threads: int = 0
     threads_why: str = ""
+    # the `teacher` prior's settings, searched in the model (control/teacher.py), and its table
+    teacher: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -18,11 +18,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from pipeline.control.envs import EnvSource, ZoneVecEnv
 from pipeline.control.episodes import EPISODE_STEPS, as_residuals, measured_transitions
+from pipeline.control.held_out import held_out_return
 from pipeline.control.prior_sac import PriorFn, PriorSAC
 from pipeline.control.replay import HybridReplayBuffer
+from pipeline.control.teacher import choose_teacher
 from pipeline.control.threads import torch_threads
 from pipeline.hvac import agent_io
-from pipeline.hvac.prior_policy import prior_action
+from pipeline.hvac.prior_policy import PriorSettings, prior_action
 
 
 @dataclass(frozen=True)
@@ -72,9 +74,12 @@ class SacConfig:
     so SB3's default start of 1.0 would drown them in the entropy bonus for most of training"""
     reward: str = "default"
     """reward preset: `default` (energy term balanced) or `paper` (Table A3 as printed)"""
-    prior: str = "rules"
-    """policy the actor is regularised towards (`control/prior_sac.py`): `rules` (economizer,
-    night flushing, cooling near the upper bound: `hvac/prior_policy.py`) or `none` (plain SAC)"""
+    prior: str = "teacher"
+    """the rules the agent starts from and the actor is regularised towards
+    (`control/prior_sac.py`; a residual agent runs on them): `teacher` (the hand rules with
+    settings searched in the learned model on the held-out episodes: `control/teacher.py`),
+    `rules` (the hand rules: economizer, night flushing, cooling near the upper bound:
+    `hvac/prior_policy.py`) or `none` (plain SAC)"""
     prior_weight: float = 6.0
     """w of the actor's pull towards the prior (the Q term is normalised to O(1)); 0: none.
     With the residual (below) the pull is towards a residual of 0, the rules' own action.
@@ -93,24 +98,6 @@ class SacConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def held_out_return(policy: Callable[[np.ndarray], np.ndarray], source: EnvSource) -> float:
-    """Mean return of the deterministic `policy` over the held-out episodes: every
-    validation-span start day on every ensemble member, the same reward as in training. NaN
-    when the validation span holds no episode."""
-    starts = source.data.val_starts
-    if len(starts) == 0:
-        return float("nan")
-    members = np.arange(len(source.bundles))
-    core = source.core(len(starts) * len(members))
-    obs = core.reset(np.repeat(starts, len(members)), np.tile(members, len(starts)))
-    total = np.zeros(core.num_envs)
-    for _ in range(EPISODE_STEPS):
-        out = core.step(policy(obs))
-        total += out.reward
-        obs = out.obs
-    return float(total.mean())
 
 
 class Progress(BaseCallback):
@@ -197,7 +184,7 @@ def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[PriorSAC, ZoneVecEnv]
     env.seed(cfg.seed)
     measured = measured_transitions(source.data, source.weights) if cfg.measured_share else None
     if measured is not None and source.residual_scale > 0.0:
-        measured = as_residuals(measured, source.data.site, source.residual_scale)
+        measured = as_residuals(measured, source.data.site, source.residual_scale, source.rules)
     agent = PriorSAC(
         "MlpPolicy",
         env,
@@ -224,21 +211,23 @@ def make_agent(source: EnvSource, cfg: SacConfig) -> tuple[PriorSAC, ZoneVecEnv]
     return agent, env
 
 
-PRIORS = ("rules", "none")
+PRIORS = ("teacher", "rules", "none")
 
 
 def prior_fn(source: EnvSource, name: str) -> PriorFn | None:
-    """The prior policy of the environment's site, by name."""
+    """The prior policy of the environment's site, by name, as the actor outputs it: the rules
+    the source runs on (the teacher's settings once chosen: `train_agent`), for a residual
+    agent as a residual of 0."""
     if name == "none":
         return None
-    if name != "rules":
+    if name not in PRIORS:
         raise ValueError(f"unknown prior {name!r}; expected one of {PRIORS}")
     site = source.data.site
 
     def rules(obs: np.ndarray) -> np.ndarray:
         if source.residual_scale > 0.0:  # the rules' own action: no residual
             return np.zeros((np.asarray(obs).reshape(-1, agent_io.N_OBS).shape[0], 3))
-        return prior_action(obs, site.comfort, site.actuators)
+        return prior_action(obs, site.comfort, site.actuators, source.rules or PriorSettings())
 
     return rules
 
@@ -252,6 +241,7 @@ class Training:
     checkpoint: dict[str, Any] | None
     threads: int
     threads_why: str
+    teacher: dict[str, Any] | None = None  # Teacher.to_dict() for the `teacher` prior
 
 
 def train_agent(
@@ -263,8 +253,14 @@ def train_agent(
     """Train SAC in the model; the agent returned holds the best checkpoint on the held-out
     episodes (evaluated every `every` transitions, default `cfg.eval_every`)."""
     with torch_threads(cfg.threads) as (threads, why):
+        # with no held-out episode there is nothing to choose a teacher on: the hand rules
+        search = cfg.prior == "teacher" and len(source.data.val_starts) > 0
+        teacher = choose_teacher(source) if search else None
+        if teacher is not None:  # the agent runs on the teacher: its residual 0 is the teacher
+            source = replace(source, rules=teacher.settings)
         agent, _ = make_agent(source, cfg)
         progress = Progress(report, every or cfg.eval_every, source, cfg.timesteps)
         agent.learn(total_timesteps=cfg.timesteps, callback=progress)
         chosen = progress.restore_best()
-    return agent, Training(progress.curve, chosen, threads, why)
+    told = teacher.to_dict() if teacher else None
+    return agent, Training(progress.curve, chosen, threads, why, told)

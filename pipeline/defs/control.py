@@ -162,6 +162,9 @@ def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: st
                 }
             )
         client.log_params({"sac.threads_used": ref.threads})
+        if ref.teacher:
+            client.log_params({f"teacher.{k}": v for k, v in ref.teacher["settings"].items()})
+            client.log_metrics({"teacher/held_out_return": ref.teacher["held_out_return"]})
         for who, scales in ref.term_scales.items():
             client.log_metrics({f"reward_scale/{who}/{t}": v for t, v in scales.items()})
         client.log_artifact(ref.path, artifact_path="agent")
@@ -187,7 +190,7 @@ def sac_agent(
     regime_windows: RegimeWindows,
     pimodnn_ensemble: EnsembleRef,
 ) -> dg.Output[AgentRef]:
-    from pipeline.control.build import build_agent, remember_run
+    from pipeline.control.build import build_agent, remember_run, teacher_line
 
     cfg = sac_config(config)
     ref = build_agent(
@@ -215,6 +218,10 @@ def sac_agent(
             "checkpoint_timesteps": (ref.checkpoint or {}).get("timesteps"),
             "checkpoint_held_out_return": (ref.checkpoint or {}).get("held_out_return"),
             "torch_threads": ref.threads_why,
+            "teacher": teacher_line(ref.teacher) if ref.teacher else "none (the hand rules)",
+            "teacher_search": dg.MetadataValue.md(_table(ref.teacher["table"][:8]))
+            if ref.teacher
+            else "",
             "mlflow_run_id": ref.mlflow_run_id,
             "reward_term_scales": dg.MetadataValue.md(_table(scales)),
             "learning_curve": dg.MetadataValue.md(plots.markdown_image(_curve_png(ref), "curve")),

@@ -202,6 +202,7 @@ def deployable_controller(
         card,
         folder,
         float(sac_agent.config.get("residual_scale", 0.0)),
+        (sac_agent.teacher or {}).get("settings"),
     )
     gates.append(_bundle_gate(folder, cfg, made["onnx_max_abs_diff"]))
     current = _install_current(folder, name)

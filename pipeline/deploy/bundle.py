@@ -67,7 +67,9 @@ def onnx_matches_torch(agent: Any, path: Path, n: int = 512, seed: int = 0) -> f
     return float(np.abs(got - ref).max())
 
 
-def bundle_spec(site: SiteConfig, residual_scale: float = 0.0) -> dict[str, Any]:
+def bundle_spec(
+    site: SiteConfig, residual_scale: float = 0.0, rules: dict[str, float] | None = None
+) -> dict[str, Any]:
     units = {r: site.points[r].unit for r in INPUT_ROLES}
     for role, si_unit in OUTPUTS.values():
         units[role] = site.points[role].unit if role in site.points else si_unit
@@ -88,6 +90,8 @@ def bundle_spec(site: SiteConfig, residual_scale: float = 0.0) -> dict[str, Any]
         "comfort_guard_k": site.control.comfort_guard_k,
         # > 0: the policy's output is a residual on the rules (hvac/residual.py), times this
         "residual_scale": residual_scale,
+        # the settings of the rules the residual is on (its teacher's); absent: the hand rules
+        **({"rules": rules} if rules else {}),
         "units": units,
         "plausible_ranges": {r: list(site.plausible_range(r)) for r in INPUT_ROLES},
         "obs_scaling": {
@@ -115,16 +119,22 @@ def write_checksums(folder: Path) -> None:
 
 
 def make_bundle(
-    agent: Any, site: SiteConfig, card: dict[str, Any], folder: Path, residual_scale: float = 0.0
+    agent: Any,
+    site: SiteConfig,
+    card: dict[str, Any],
+    folder: Path,
+    residual_scale: float = 0.0,
+    rules: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """Write the bundle into `folder` (replaced whole); returns the bundle's own checks.
-    `residual_scale` > 0: the agent's actions are residuals on the rules (`hvac/residual.py`)."""
+    `residual_scale` > 0: the agent's actions are residuals on the rules (`hvac/residual.py`),
+    whose settings are `rules` (PriorSettings fields; None: the hand rules)."""
     tmp = folder.with_name(folder.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     export_actor_onnx(agent, tmp / "policy.onnx")
     diff = onnx_matches_torch(agent, tmp / "policy.onnx")
-    (tmp / "bundle.json").write_text(json.dumps(bundle_spec(site, residual_scale), indent=1))
+    (tmp / "bundle.json").write_text(json.dumps(bundle_spec(site, residual_scale, rules), indent=1))
     card = {"site": site.site.name, **card, "onnx_max_abs_diff": diff}
     (tmp / "model_card.json").write_text(json.dumps(card, indent=1, default=str))
     (tmp / "model_card.md").write_text(card_markdown(card))

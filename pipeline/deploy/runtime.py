@@ -9,9 +9,10 @@ The shield, in order, on every call (`act` never raises):
    Guideline-36 fallback decides, and `reasons` says which input failed;
 2. the policy (ONNX): an error or a non-finite output -> the fallback, with the reason; a
    residual policy (the bundle's `residual_scale` > 0) is added to the rules' action
-   (`hvac/residual.py`) as in training; then the comfort guard (`hvac/comfort_guard.py`, the bundle's `comfort_guard_k`): within
-   that band of a comfort bound the rules' conditioning when it is the stronger
-   (`decided_by` "comfort_guard", with the reason);
+   (`hvac/residual.py`; the bundle's `rules` settings, its teacher's, else the hand rules) as
+   in training; then the comfort guard (`hvac/comfort_guard.py`, the bundle's
+   `comfort_guard_k`): within that band of a comfort bound the same rules' conditioning when
+   it is the stronger (`decided_by` "comfort_guard", with the reason);
 3. whoever decided, the setpoints are clipped to Table 2 by local time, Q_out <= Q_sup and
    the minimum outdoor air while occupied; `clipped` says whether the clip changed anything.
 The controller keeps its previous action (part of the policy's observation), as in training.
@@ -40,6 +41,7 @@ from pipeline.hvac.ahu import AhuAction, SiteObservation
 from pipeline.hvac.baseline import BaselineSettings, Guideline36Baseline
 from pipeline.hvac.comfort import local_hour, occupied_array
 from pipeline.hvac.comfort_guard import guard
+from pipeline.hvac.prior_policy import SETTING_RANGES, PriorSettings
 from pipeline.hvac.residual import on_rules
 from pipeline.site.config import Actuators, Comfort
 from pipeline.site.units import to_si
@@ -153,6 +155,8 @@ class DeployedController:
         self.guard_band_k = float(spec.get("comfort_guard_k", 0.0))
         # nor a residual policy: 0 is the policy's own action
         self.residual_scale = float(spec.get("residual_scale", 0.0))
+        # and the rules it is on: the hand rules unless the bundle names its teacher's settings
+        self.rules = PriorSettings(**spec["rules"]) if "rules" in spec else None
         self.input_name = session.get_inputs()[0].name
         self.prev = np.zeros(agent_io.N_ACTIONS)
         self.fallback = Guideline36Baseline(
@@ -250,7 +254,7 @@ class DeployedController:
             return None
         a = np.clip(a, -1.0, 1.0)
         if self.residual_scale > 0.0:
-            a = on_rules(vec, a, self.comfort, self.limits, self.residual_scale)[0]
+            a = on_rules(vec, a, self.comfort, self.limits, self.residual_scale, self.rules)[0]
         a, why = guard(
             a,
             vec,
@@ -260,6 +264,7 @@ class DeployedController:
             self.comfort,
             self.limits,
             self.guard_band_k,
+            self.rules,
         )
         if why is not None:
             reasons.append(f"comfort guard: {why}")
@@ -355,6 +360,27 @@ def load_controller(path: str | Path) -> DeployedController:
     return DeployedController(folder, spec, session)
 
 
+def _rules_spec(rules: Any, where: Path) -> None:
+    """bundle.json's `rules`: an object of the rules' settings, each a finite number in its
+    range (`prior_policy.SETTING_RANGES`)."""
+    if not isinstance(rules, dict):
+        raise BundleError(f"{where}: rules: expected an object of settings, got {rules!r}")
+    for key, value in rules.items():
+        if key not in SETTING_RANGES:
+            known = ", ".join(SETTING_RANGES)
+            raise BundleError(f"{where}: rules.{key}: not a setting of the rules ({known})")
+        lo, hi = SETTING_RANGES[key]
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+            or not lo <= value <= hi
+        ):
+            raise BundleError(
+                f"{where}: rules.{key}: expected a number in [{lo:g}, {hi:g}], got {value!r}"
+            )
+
+
 def _spec(folder: Path) -> dict[str, Any]:
     """bundle.json, every key the runtime reads checked: bounds finite and ordered (the site
     file's own rules), a real time zone, known units, finite ordered plausible ranges."""
@@ -396,6 +422,7 @@ def _spec(folder: Path) -> dict[str, Any]:
             or not 0.0 <= value <= 2.0
         ):
             raise BundleError(f"{where}: {key}: expected {what} in [0, 2], got {value!r}")
+    _rules_spec(spec.get("rules", {}), where)
     policy = spec["policy"]
     if not isinstance(policy, str) or "/" in policy or policy in ("", ".", ".."):
         raise BundleError(f"{where}: policy: {policy!r} is not a file name of the bundle")

@@ -22,7 +22,7 @@ from pipeline.hvac import agent_io
 from pipeline.hvac.agent_io import setpoints
 from pipeline.hvac.ahu import supply_load_w
 from pipeline.hvac.comfort import comfort_bounds
-from pipeline.hvac.prior_policy import prior_action
+from pipeline.hvac.prior_policy import PriorSettings, prior_action
 from pipeline.site.config import Actuators, Comfort
 
 
@@ -35,9 +35,11 @@ def guard(
     comfort: Comfort,
     limits: Actuators,
     band_k: float,
+    rules: PriorSettings | None = None,
 ) -> tuple[np.ndarray, str | None]:
     """(the action to run, why the guard took over or None) for one normalised `action` and
-    its observation vector `obs` (1, N_OBS) at this local hour and these temperatures."""
+    its observation vector `obs` (1, N_OBS) at this local hour and these temperatures.
+    `rules`: the settings of the rules the policy runs on (None: the hand rules)."""
     if band_k <= 0.0:
         return action, None
     low, high = comfort_bounds(hour, comfort)
@@ -45,15 +47,18 @@ def guard(
     near_low = zone_temp_c <= low + band_k
     if not (near_high or near_low):
         return action, None
-    rules = prior_action(np.asarray(obs).reshape(1, agent_io.N_OBS), comfort, limits)[0]
+    o = np.asarray(obs).reshape(1, agent_io.N_OBS)
+    theirs_action = prior_action(o, comfort, limits, rules or PriorSettings())[0]
 
     def zone_load(a: np.ndarray) -> float:
         sp = setpoints(a, hour, comfort, limits, zone_temp_c, outdoor_temp_c)
         return float(supply_load_w(sp.supply_airflow_m3s, sp.supply_temp_c, zone_temp_c))
 
-    mine, theirs = zone_load(action), zone_load(rules)
+    mine, theirs = zone_load(action), zone_load(theirs_action)
     if near_high and theirs < mine:
-        return rules, f"zone {zone_temp_c:.2f} degC within {band_k:g} K of {high:g}: rules cool"
+        why = f"zone {zone_temp_c:.2f} degC within {band_k:g} K of {high:g}: rules cool"
+        return theirs_action, why
     if near_low and theirs > mine:
-        return rules, f"zone {zone_temp_c:.2f} degC within {band_k:g} K of {low:g}: rules heat"
+        why = f"zone {zone_temp_c:.2f} degC within {band_k:g} K of {low:g}: rules heat"
+        return theirs_action, why
     return action, None

@@ -16,6 +16,7 @@ from pipeline.hvac.agent_io import setpoints
 from pipeline.hvac.ahu import AhuAction, SiteObservation
 from pipeline.hvac.comfort import local_hour
 from pipeline.hvac.comfort_guard import guard
+from pipeline.hvac.prior_policy import PriorSettings
 from pipeline.site.config import Actuators, Comfort
 
 Policy = Callable[[np.ndarray], np.ndarray]  # (N, N_OBS) float32 -> (N, 3) in [-1, 1]
@@ -28,10 +29,15 @@ class PolicyController:
     it does in the deployable bundle; `guarded` counts the steps it took over."""
 
     def __init__(
-        self, policy: Policy, comfort: Comfort, limits: Actuators, guard_band_k: float = 0.0
+        self,
+        policy: Policy,
+        comfort: Comfort,
+        limits: Actuators,
+        guard_band_k: float = 0.0,
+        rules: PriorSettings | None = None,
     ) -> None:
         self.policy, self.comfort, self.limits = policy, comfort, limits
-        self.guard_band_k = guard_band_k
+        self.guard_band_k, self.rules = guard_band_k, rules
         self.prev = np.zeros(agent_io.N_ACTIONS)
         self.steps = self.guarded = 0
 
@@ -59,6 +65,7 @@ class PolicyController:
             self.comfort,
             self.limits,
             self.guard_band_k,
+            self.rules,
         )
         self.steps += 1
         self.guarded += why is not None

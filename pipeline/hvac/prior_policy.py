@@ -41,6 +41,12 @@ from pipeline.site.config import Actuators, Comfort, PlantSettings
 
 @dataclass(frozen=True)
 class PriorSettings:
+    """The hand rules' settings. The margin and gain were chosen on the virtual office's train
+    and validation days (2025-07-01 .. 08-06, never the test days) against Guideline 36 with its
+    economizer (`benchmarks/choose_rules.py`: the largest saving at a tenth of the comfort
+    limit): electric saving 6.5 % at 0.078 degC*h/day with the earlier rules (a proportional
+    band and fixed airflow stages), 13.4 % at 0.004 with these."""
+
     cool_margin_k: float = 0.15
     """the cooling loop holds the zone this far under the upper bound in force ..."""
     cool_gain: float = 0.7
@@ -56,15 +62,28 @@ class PriorSettings:
     prestart_hours: float = 1.5
     """cool towards the coming occupied bound this long before occupancy"""
     flush_airflow_fraction: float = 0.5
-    """night-flush airflow as a share of the maximum (the fan's power goes with its cube).
+    """night-flush airflow as a share of the maximum (the fan's power goes with its cube)"""
+    coast_minutes: float = 0.0
+    """coast this long before the occupied period ends: the loop's target moves
+    `COAST_ABOVE_K` over the upper bound, so the coil rests unless the zone is further over it
+    than that (the heat it lets in is removed, if at all, by the night's outdoor air). 0 in the hand
+    rules; the teacher searched in the learned model (`control/teacher.py`) may set it."""
 
-    The margin and gain were chosen on the virtual office's train and validation days
-    (2025-07-01 .. 08-06, never the test days) against Guideline 36 with its economizer
-    (`benchmarks/choose_rules.py`: the largest saving at a tenth of the comfort limit):
-    electric saving 6.5 % at 0.078 degC*h/day with the earlier rules (a proportional band and
-    fixed airflow stages), 13.4 % at 0.004 with these."""
 
-
+# the range each setting may take where settings come from outside (a bundle's `rules`):
+# heat_above_low_k divides, so it must be above 0
+SETTING_RANGES: dict[str, tuple[float, float]] = {
+    "cool_margin_k": (0.0, 2.0),
+    "cool_gain": (0.0, 5.0),
+    "cool_release_k": (0.0, 5.0),
+    "heat_above_low_k": (0.01, 5.0),
+    "flush_margin_k": (0.0, 20.0),
+    "flush_above_low_k": (0.0, 10.0),
+    "prestart_hours": (0.0, 12.0),
+    "flush_airflow_fraction": (0.0, 1.0),
+    "coast_minutes": (0.0, 240.0),
+}
+COAST_ABOVE_K = 0.6  # the coasting loop's target over the upper bound (see coast_minutes)
 SUPPLY_STEPS = 24  # supply temperatures tried between the coldest and 0.5 K under the zone
 
 
@@ -166,7 +185,8 @@ def prior_setpoints(
     plant = Plant.of(PlantSettings(), limits)
 
     # cooling: integrate from the cooling the previous action delivered
-    error = t - (high - s.cool_margin_k)
+    ending = occupied & (hour >= comfort.occupied_end_hour - s.coast_minutes / 60.0)
+    error = t - np.where(ending, high + COAST_ABOVE_K, high - s.cool_margin_k)
     before = (
         np.zeros_like(t)
         if prev_action is None

@@ -13,14 +13,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.hvac.prior_policy import prior_action
+from pipeline.hvac.prior_policy import PriorSettings, prior_action
 from pipeline.site.config import Actuators, Comfort
 
 
 def on_rules(
-    obs: np.ndarray, residual: np.ndarray, comfort: Comfort, limits: Actuators, scale: float
+    obs: np.ndarray,
+    residual: np.ndarray,
+    comfort: Comfort,
+    limits: Actuators,
+    scale: float,
+    rules: PriorSettings | None = None,
 ) -> np.ndarray:
     """(N, 3) actions in [-1, 1]: the rules' for the (N, N_OBS) observations plus `scale` times
-    the (N, 3) residuals (each in [-1, 1])."""
+    the (N, 3) residuals (each in [-1, 1]). `rules`: the rules' settings (None: the hand
+    rules; an agent with a teacher runs on the teacher's, `control/teacher.py`)."""
     r = np.clip(np.asarray(residual, dtype=float).reshape(-1, 3), -1.0, 1.0)
-    return np.clip(prior_action(obs, comfort, limits) + scale * r, -1.0, 1.0)
+    base = prior_action(obs, comfort, limits, rules or PriorSettings())
+    return np.clip(base + scale * r, -1.0, 1.0)
+
+
+def reaching(action: np.ndarray, rules: np.ndarray, scale: float) -> np.ndarray:
+    """The (N, 3) residuals in [-1, 1] that bring the `rules`' actions closest to `action` at
+    this `scale` (> 0): the inverse of `on_rules` where the action is within reach."""
+    return np.clip((np.asarray(action, float) - np.asarray(rules, float)) / scale, -1.0, 1.0)

@@ -1,0 +1,98 @@
+"""The teacher: the hand rules with settings searched in the learned model.
+
+SAC alone does not get ahead of the rules it starts from (the control notes): the gains left
+near them are worth about 1 % of an episode's return, below what its critic resolves in the
+demo's budget, and on the site the learned policy only ties them. A search does resolve them:
+every setting of a small grid is rolled out deterministically, in closed loop inside the
+ensemble, on every held-out (validation-span) episode, with the reward the agent trains on,
+and the best return wins. What the grid moves is what the model can value and the hand rules
+fix by hand: how close under the upper bound the zone is held, how long before occupancy
+the zone is cooled, and how long before the occupied period ends the coil may rest.
+
+The agent then runs on the teacher: a residual agent's output 0 is the teacher's action, the
+actor's pull is towards it, and SAC fine-tunes from there. The bundle carries the teacher's
+settings (bundle.json `rules`), so it runs with numpy and onnxruntime alone; the comfort guard
+gives at least the teacher's conditioning near a bound. The rules the agent is compared with
+(`prior_rules_*`) stay the hand rules.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from pipeline.control.envs import EnvSource
+from pipeline.control.held_out import held_out_return
+from pipeline.hvac import agent_io
+from pipeline.hvac.prior_policy import PriorSettings, prior_action
+from pipeline.hvac.residual import reaching
+
+
+@dataclass(frozen=True)
+class TeacherGrid:
+    cool_margin_k: tuple[float, ...] = (0.05, 0.1, 0.15, 0.25)
+    prestart_hours: tuple[float, ...] = (0.5, 1.0, 1.5)
+    coast_minutes: tuple[float, ...] = (0.0, 15.0, 30.0)
+
+    def settings(self) -> list[PriorSettings]:
+        return [
+            PriorSettings(cool_margin_k=m, prestart_hours=p, coast_minutes=c)
+            for m, p, c in itertools.product(
+                self.cool_margin_k, self.prestart_hours, self.coast_minutes
+            )
+        ]
+
+
+def teacher_action(source: EnvSource, s: PriorSettings) -> Any:
+    """The teacher with settings `s` as what the agent outputs: its action, or for a residual
+    agent the residual that reaches it from the hand rules (within the residual's reach)."""
+    site = source.data.site
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        o = np.asarray(obs, dtype=float).reshape(-1, agent_io.N_OBS)
+        a = prior_action(o, site.comfort, site.actuators, s)
+        if source.residual_scale <= 0.0:
+            return a
+        rules = prior_action(o, site.comfort, site.actuators)
+        return reaching(a, rules, source.residual_scale)
+
+    return policy
+
+
+@dataclass(frozen=True)
+class Teacher:
+    settings: PriorSettings
+    held_out_return: float
+    rules_held_out_return: float  # the hand rules on the same episodes
+    table: list[dict[str, Any]]  # every setting tried, best first
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "settings": asdict(self.settings),
+            "held_out_return": self.held_out_return,
+            "rules_held_out_return": self.rules_held_out_return,
+            "table": self.table,
+        }
+
+
+def choose_teacher(source: EnvSource, grid: TeacherGrid | None = None) -> Teacher:
+    """The grid's setting with the best mean return on the held-out episodes (the hand rules
+    are in the grid, so the teacher is never worse than them there). Needs held-out episodes."""
+    if len(source.data.val_starts) == 0:
+        raise ValueError("the teacher is chosen on held-out episodes; the validation span has none")
+    rows = []
+    for s in (grid or TeacherGrid()).settings():
+        value = held_out_return(teacher_action(source, s), source)
+        rows.append({**_moved(s), "held_out_return": round(value, 4)})
+    rows.sort(key=lambda r: -r["held_out_return"])
+    best = rows[0]
+    chosen = replace(PriorSettings(), **{k: best[k] for k in _moved(PriorSettings())})
+    rules = held_out_return(teacher_action(source, PriorSettings()), source)
+    return Teacher(chosen, best["held_out_return"], round(rules, 4), rows)
+
+
+def _moved(s: PriorSettings) -> dict[str, float]:
+    return {f: getattr(s, f) for f in TeacherGrid.__dataclass_fields__}
