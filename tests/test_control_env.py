@@ -5,6 +5,7 @@ episodes that never touch the days the closed loop is evaluated on."""
 from __future__ import annotations
 
 import datetime as dt
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -303,6 +304,58 @@ def test_hybrid_batches_hold_the_configured_measured_share(env_zone) -> None:
     for share, size, k in [(0.0, 64, 0), (0.5, 64, 32), (0.1, 1024, 102), (0.9, 10, 9)]:
         buf.measured_share = share
         assert buf.n_measured(size) == k and len(buf.sample(size).rewards) == size
+
+
+def test_hybrid_replay_refuses_a_share_it_cannot_draw(env_zone) -> None:
+    _, _, _, data, bundles = env_zone
+    env = ZoneVecEnv(EnvSource(data, bundles), num_envs=2)
+    spaces = (100, env.observation_space, env.action_space)
+    measured = measured_transitions(data, R.DEFAULT)
+    plain = HybridReplayBuffer(*spaces, device="cpu", n_envs=2)  # the default: no share
+    assert plain.measured_share == 0.0 and plain.n_measured(64) == 0
+    HybridReplayBuffer(*spaces, device="cpu", n_envs=2, measured=measured, measured_share=0.0)
+    for share in (1.0, 1.5, -0.1):
+        with pytest.raises(ValueError, match=rf"^measured_share must be in \[0, 1\), got {share}$"):
+            HybridReplayBuffer(
+                *spaces, device="cpu", n_envs=2, measured=measured, measured_share=share
+            )
+    empty = replace(measured, obs=measured.obs[:0], actions=measured.actions[:0])
+    empty = replace(empty, rewards=measured.rewards[:0], next_obs=measured.next_obs[:0])
+    for none in (None, empty):
+        with pytest.raises(ValueError, match="^measured_share > 0 needs measured transitions$"):
+            HybridReplayBuffer(*spaces, device="cpu", n_envs=2, measured=none, measured_share=0.1)
+
+
+def test_hybrid_replay_draws_one_measured_row_and_repeats_its_draws(env_zone) -> None:
+    """A batch with one measured row has the batch's size; a single logged transition is drawn
+    (index 0 is drawable); every field is float32; two buffers draw the same rows."""
+    _, _, _, data, bundles = env_zone
+    measured = measured_transitions(data, R.DEFAULT)
+    env = ZoneVecEnv(EnvSource(data, bundles), num_envs=2)
+    one = replace(measured, obs=measured.obs[:1], actions=measured.actions[:1])
+    one = replace(one, rewards=measured.rewards[:1], next_obs=measured.next_obs[:1])
+    batches = []
+    for m in (measured, measured, one):
+        buf = HybridReplayBuffer(
+            100,
+            env.observation_space,
+            env.action_space,
+            device="cpu",
+            n_envs=2,
+            measured=m,
+            measured_share=0.1,
+        )
+        obs = env.reset()
+        for _ in range(5):
+            nxt, rew, done, infos = env.step(np.zeros((2, 3), np.float32))
+            buf.add(obs, nxt, np.zeros((2, 3), np.float32), rew, done, infos)
+            obs = nxt
+        batch = buf.sample(10)
+        assert len(batch.rewards) == 10 and buf.n_measured(10) == 1
+        assert all(t.dtype == torch.float32 for t in batch[:5])
+        batches.append(batch)
+    assert torch.equal(batches[0].observations[-1], batches[1].observations[-1])  # seeded
+    assert torch.equal(batches[2].observations[-1], torch.from_numpy(one.obs[0]).float())
 
 
 def test_the_exploitation_guard_costs_lambda_times_the_spread_in_degf(env_zone) -> None:
