@@ -318,3 +318,33 @@ def test_clip_action_holds_the_bounds_and_the_minimum_outdoor_air_only_when_aske
     assert night == AhuAction(0.0, 0.0, lim.supply_temp_min_c)  # no minimum at night
     day = clip_action(AhuAction(0.0, 0.0, 0.0), lim, occupied=True)
     assert day.supply_airflow_m3s == lim.supply_airflow_min_occupied_m3s
+
+
+def test_the_plant_resolves_each_figure_and_scales_the_fan_to_the_design_airflow() -> None:
+    from pipeline.hvac.energy import REFERENCE_FAN_W, Plant
+    from pipeline.site.config import Actuators, PlantSettings
+
+    big = Actuators(supply_airflow_max_m3s=0.56)
+    p = Plant.of(PlantSettings(cop_heating=2.5, cop_cooling=3.5), big)
+    assert (p.cop_heating, p.cop_cooling) == (2.5, 3.5)
+    assert (p.fan_design_w, p.fan_design_m3s) == (pytest.approx(2 * REFERENCE_FAN_W), 0.56)
+    given = Plant.of(PlantSettings(fan_design_w=300.0, fan_design_m3s=0.4), big)
+    assert (given.fan_design_w, given.fan_design_m3s) == (300.0, 0.4)
+
+
+def test_the_outdoor_fraction_is_held_to_0_1_and_is_0_with_the_fan_off() -> None:
+    from pipeline.hvac.ahu import outdoor_fraction
+
+    got = outdoor_fraction([0.0, 0.1, 0.1, 0.2], [0.05, -0.05, 0.15, 0.05])
+    assert got.tolist() == [0.0, 0.0, 1.0, 0.25]
+
+
+def test_the_coil_deadband_is_strictly_inside_its_band_and_the_flag_is_off_by_default() -> None:
+    from pipeline.hvac.ahu import clip_arrays, coil_deadband
+    from pipeline.site.config import Actuators
+
+    # 1 K apart exactly: outside the band, the setpoint holds; 0.9 K: the mixed air
+    assert coil_deadband([14.0, 14.1], [15.0, 15.0], 1.0).tolist() == [14.0, 15.0]
+    lim = Actuators()
+    q, q_out, _ = clip_arrays([0.2], [0.0], [14.0], lim, [True])  # no minimum unless asked
+    assert (q[0], q_out[0]) == (0.2, 0.0)
