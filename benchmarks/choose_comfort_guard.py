@@ -33,7 +33,7 @@ def main() -> int:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--no-page", action="store_true", help="do not rewrite the docs page")
     args = ap.parse_args()
-    from pipeline.control.build import load_policy
+    from pipeline.control.build import agent_rules, load_policy
 
     site = load_site(args.site)
     agent = handoff("sac_agent", site.site.name)
@@ -49,7 +49,7 @@ def main() -> int:
     rows["rules alone"] = kpis(run_on_site(rules, site, plan), site)
     policy = load_policy(agent, site)
     for band in [float(b) for b in args.bands.split(",")]:
-        c = PolicyController(policy, site.comfort, site.actuators, guard_band_k=band)
+        c = PolicyController(policy, site.comfort, site.actuators, band, agent_rules(agent))
         k = kpis(run_on_site(c, site, plan), site)
         rows[f"agent, guard {band:g} K"] = k | {"guard_share": round(c.guarded / c.steps, 4)}
         print(f"  band {band:g}: done ({time.perf_counter() - t0:.0f} s)", flush=True)

@@ -164,6 +164,11 @@ def build_agent(
     report(
         f"sac_agent: {cfg.timesteps} transitions in {cfg.num_envs} envs, {len(data.starts)} start days"
     )
+    if cfg.prior == "teacher" and len(data.val_starts):
+        report(
+            f"sac_agent: first the teacher: {len(TeacherGrid().settings())} settings of the rules "
+            "rolled out on the held-out episodes"
+        )
     t0 = time.perf_counter()
     agent, training = train_agent(source, cfg, report=lambda row: report(_progress(row, cfg)))
     seconds = time.perf_counter() - t0

@@ -64,11 +64,12 @@ class SacConfig:
     """lambda: reward cost per degF of the members' spread of the next temperature"""
     action_support: bool = False
     """hold actions inside the range of the logged actions"""
-    margin_c: float = 0.1
+    margin_c: float = 0.0
     """train against the comfort bounds narrowed by this much on each side (degC), so the
-    learned model's error does not carry the agent out of the real bounds. 0.3 before the rules
-    held the zone 0.15 K under the upper bound: a narrower band than theirs penalised the
-    rules' own operation and pulled the agent to cool more than they do"""
+    learned model's error does not carry the agent out of the real bounds. 0.3, then 0.1, before
+    the agent ran on its teacher; chosen with the prior on the office's train and validation
+    days (`benchmarks/choose_agent.py`: 16.2 % at 0.055 degC*h/day with 0, 15.3 % at 0.030 with
+    0.1; the comfort guard and the comfort rule hold the real bounds)"""
     ent_coef: str = "auto_0.01"
     """SAC's entropy coefficient, tuned from this start: the rewards are O(0.01-0.1) per step,
     so SB3's default start of 1.0 would drown them in the entropy bonus for most of training"""
