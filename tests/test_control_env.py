@@ -274,25 +274,39 @@ def test_evaluation_days_never_overlap_training_episodes(env_zone) -> None:
 # --- hybrid replay -----------------------------------------------------------------------
 
 
+def _filled(env: ZoneVecEnv, size: int, measured, share: float, steps: int) -> HybridReplayBuffer:
+    """A hybrid buffer of `size` holding `steps` vector steps of zero actions in `env`."""
+    buf = HybridReplayBuffer(
+        size,
+        env.observation_space,
+        env.action_space,
+        device="cpu",
+        n_envs=env.num_envs,
+        measured=measured,
+        measured_share=share,
+    )
+    obs = env.reset()
+    zero = np.zeros((env.num_envs, 3), np.float32)
+    for _ in range(steps):
+        nxt, rew, done, infos = env.step(zero)
+        buf.add(obs, nxt, zero, rew, done, infos)
+        obs = nxt
+    return buf
+
+
+def _first(m, n: int):
+    """The first `n` of the measured transitions."""
+    return replace(
+        m, obs=m.obs[:n], actions=m.actions[:n], rewards=m.rewards[:n], next_obs=m.next_obs[:n]
+    )
+
+
 def test_hybrid_batches_hold_the_configured_measured_share(env_zone) -> None:
     _, _, _, data, bundles = env_zone
     measured = measured_transitions(data, R.DEFAULT)
     assert len(measured.rewards) > 100 and (np.abs(measured.actions) <= 1).all()
     env = ZoneVecEnv(EnvSource(data, bundles), num_envs=4)
-    buf = HybridReplayBuffer(
-        1000,
-        env.observation_space,
-        env.action_space,
-        device="cpu",
-        n_envs=4,
-        measured=measured,
-        measured_share=0.25,
-    )
-    obs = env.reset()
-    for _ in range(50):
-        nxt, rew, done, infos = env.step(np.zeros((4, 3), np.float32))
-        buf.add(obs, nxt, np.zeros((4, 3), np.float32), rew, done, infos)
-        obs = nxt
+    buf = _filled(env, 1000, measured, 0.25, steps=50)
     batch = buf.sample(64)
     assert batch.observations.shape == (64, agent_io.N_OBS) and buf.n_measured(64) == 16
     # exactly the share, and where: the simulated rows first (their actions were all zero),
@@ -319,8 +333,7 @@ def test_hybrid_replay_refuses_a_share_it_cannot_draw(env_zone) -> None:
             HybridReplayBuffer(
                 *spaces, device="cpu", n_envs=2, measured=measured, measured_share=share
             )
-    empty = replace(measured, obs=measured.obs[:0], actions=measured.actions[:0])
-    empty = replace(empty, rewards=measured.rewards[:0], next_obs=measured.next_obs[:0])
+    empty = _first(measured, 0)
     for none in (None, empty):
         with pytest.raises(ValueError, match="^measured_share > 0 needs measured transitions$"):
             HybridReplayBuffer(*spaces, device="cpu", n_envs=2, measured=none, measured_share=0.1)
@@ -332,24 +345,10 @@ def test_hybrid_replay_draws_one_measured_row_and_repeats_its_draws(env_zone) ->
     _, _, _, data, bundles = env_zone
     measured = measured_transitions(data, R.DEFAULT)
     env = ZoneVecEnv(EnvSource(data, bundles), num_envs=2)
-    one = replace(measured, obs=measured.obs[:1], actions=measured.actions[:1])
-    one = replace(one, rewards=measured.rewards[:1], next_obs=measured.next_obs[:1])
+    one = _first(measured, 1)
     batches = []
     for m in (measured, measured, one):
-        buf = HybridReplayBuffer(
-            100,
-            env.observation_space,
-            env.action_space,
-            device="cpu",
-            n_envs=2,
-            measured=m,
-            measured_share=0.1,
-        )
-        obs = env.reset()
-        for _ in range(5):
-            nxt, rew, done, infos = env.step(np.zeros((2, 3), np.float32))
-            buf.add(obs, nxt, np.zeros((2, 3), np.float32), rew, done, infos)
-            obs = nxt
+        buf = _filled(env, 100, m, 0.1, steps=5)
         batch = buf.sample(10)
         assert len(batch.rewards) == 10 and buf.n_measured(10) == 1
         assert all(t.dtype == torch.float32 for t in batch[:5])
