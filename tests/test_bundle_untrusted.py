@@ -133,6 +133,15 @@ def test_every_missing_key_is_named_and_the_bounds_end_values_load(bundle, tmp_p
     assert (loaded.guard_band_k, loaded.residual_scale) == (2.0, 2.0)
 
 
+@pytest.mark.parametrize("end", [0, 1])
+def test_rules_at_the_ends_of_their_ranges_load_and_are_used(bundle, tmp_path, end) -> None:
+    from pipeline.hvac.prior_policy import SETTING_RANGES, PriorSettings
+
+    rules = {k: float(r[end]) for k, r in SETTING_RANGES.items()}
+    controller = load_controller(_copy(bundle, tmp_path, _set("rules", rules)))
+    assert controller.rules == PriorSettings(**rules)
+
+
 def test_the_fallback_runs_with_the_bundles_own_bounds(bundle, tmp_path) -> None:
     """A bundle whose comfort band and actuators differ from the defaults: its fallback is
     Guideline 36 with those, not with the defaults."""
