@@ -194,9 +194,9 @@ def as_residuals(
     """The logged transitions for an agent whose actions are residuals on the rules
     (`hvac/residual.py`): each logged action as (action - rules) / scale, keeping only the
     transitions whose residual lies inside [-1, 1] (the others no residual can take)."""
-    from pipeline.hvac.prior_policy import PriorSettings, prior_action
+    from pipeline.hvac.prior_policy import prior_action
 
-    base = prior_action(m.obs, site.comfort, site.actuators, rules or PriorSettings())
+    base = prior_action(m.obs, site.comfort, site.actuators, rules)
     r = (m.actions - base) / scale
     keep = (np.abs(r) <= 1.0).all(axis=1)
     return MeasuredTransitions(

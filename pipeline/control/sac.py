@@ -24,7 +24,7 @@ from pipeline.control.replay import HybridReplayBuffer
 from pipeline.control.teacher import choose_teacher
 from pipeline.control.threads import torch_threads
 from pipeline.hvac import agent_io
-from pipeline.hvac.prior_policy import PriorSettings, prior_action
+from pipeline.hvac.prior_policy import prior_action
 
 
 @dataclass(frozen=True)
@@ -228,7 +228,7 @@ def prior_fn(source: EnvSource, name: str) -> PriorFn | None:
     def rules(obs: np.ndarray) -> np.ndarray:
         if source.residual_scale > 0.0:  # the rules' own action: no residual
             return np.zeros((np.asarray(obs).reshape(-1, agent_io.N_OBS).shape[0], 3))
-        return prior_action(obs, site.comfort, site.actuators, source.rules or PriorSettings())
+        return prior_action(obs, site.comfort, site.actuators, source.rules)
 
     return rules
 

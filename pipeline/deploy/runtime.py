@@ -360,6 +360,16 @@ def load_controller(path: str | Path) -> DeployedController:
     return DeployedController(folder, spec, session)
 
 
+def _number_in(value: Any, lo: float, hi: float) -> bool:
+    """A real number (not a bool, not text), finite, in [lo, hi]."""
+    return (
+        not isinstance(value, bool)
+        and isinstance(value, int | float)
+        and math.isfinite(value)
+        and lo <= value <= hi
+    )
+
+
 def _rules_spec(rules: Any, where: Path) -> None:
     """bundle.json's `rules`: an object of the rules' settings, each a finite number in its
     range (`prior_policy.SETTING_RANGES`)."""
@@ -370,12 +380,7 @@ def _rules_spec(rules: Any, where: Path) -> None:
             known = ", ".join(SETTING_RANGES)
             raise BundleError(f"{where}: rules.{key}: not a setting of the rules ({known})")
         lo, hi = SETTING_RANGES[key]
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-            or not lo <= value <= hi
-        ):
+        if not _number_in(value, lo, hi):
             raise BundleError(
                 f"{where}: rules.{key}: expected a number in [{lo:g}, {hi:g}], got {value!r}"
             )
@@ -415,12 +420,7 @@ def _spec(folder: Path) -> dict[str, Any]:
         raise BundleError(f"{where}: timezone: {tz!r} is not an IANA time zone") from e
     for key, what in (("comfort_guard_k", "a number of K"), ("residual_scale", "a number")):
         value = spec.get(key, 0.0)
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-            or not 0.0 <= value <= 2.0
-        ):
+        if not _number_in(value, 0.0, 2.0):
             raise BundleError(f"{where}: {key}: expected {what} in [0, 2], got {value!r}")
     _rules_spec(spec.get("rules", {}), where)
     policy = spec["policy"]

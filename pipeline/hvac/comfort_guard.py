@@ -48,7 +48,7 @@ def guard(
     if not (near_high or near_low):
         return action, None
     o = np.asarray(obs).reshape(1, agent_io.N_OBS)
-    theirs_action = prior_action(o, comfort, limits, rules or PriorSettings())[0]
+    theirs_action = prior_action(o, comfort, limits, rules)[0]
 
     def zone_load(a: np.ndarray) -> float:
         sp = setpoints(a, hour, comfort, limits, zone_temp_c, outdoor_temp_c)

@@ -223,14 +223,17 @@ def prior_setpoints(
 
 
 def prior_action(
-    obs: np.ndarray, comfort: Comfort, limits: Actuators, s: PriorSettings = PriorSettings()
+    obs: np.ndarray, comfort: Comfort, limits: Actuators, s: PriorSettings | None = None
 ) -> np.ndarray:
-    """(N, 3) normalised actions of the rules for (N, N_OBS) observations."""
+    """(N, 3) normalised actions of the rules for (N, N_OBS) observations, with settings `s`
+    (None: the hand rules' defaults)."""
     o = np.asarray(obs, dtype=float).reshape(-1, agent_io.N_OBS)
     t = o[:, 0] * agent_io.TEMP_SCALE_C + agent_io.TEMP_CENTER_C
     t_out = o[:, 1] * agent_io.TEMP_SCALE_C + agent_io.TEMP_CENTER_C
     hour = _hour(o)
     prev = o[:, -agent_io.N_ACTIONS :]
-    sp = np.stack(prior_setpoints(t, t_out, hour, comfort, limits, s, prev), axis=-1)
+    sp = np.stack(
+        prior_setpoints(t, t_out, hour, comfort, limits, s or PriorSettings(), prev), axis=-1
+    )
     occupied = occupied_array(hour, comfort)
     return np.clip(agent_io.from_setpoints(sp, limits, t, t_out, occupied), -1.0, 1.0)

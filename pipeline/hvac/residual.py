@@ -29,7 +29,7 @@ def on_rules(
     the (N, 3) residuals (each in [-1, 1]). `rules`: the rules' settings (None: the hand
     rules; an agent with a teacher runs on the teacher's, `control/teacher.py`)."""
     r = np.clip(np.asarray(residual, dtype=float).reshape(-1, 3), -1.0, 1.0)
-    base = prior_action(obs, comfort, limits, rules or PriorSettings())
+    base = prior_action(obs, comfort, limits, rules)
     return np.clip(base + scale * r, -1.0, 1.0)
 
 
