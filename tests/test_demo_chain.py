@@ -240,6 +240,11 @@ def test_a_short_sac_run_end_to_end_through_the_assets(
     assert contract <= set(ev) and ev["days"] == 1 and len(ev["per_day"]) == 1
     spans = io.value(dg.AssetKey("regime_windows"), SITE).spans
     assert ev["dates"][0] >= str(spans.val.stop_ts.tz_convert("America/New_York").date())
+    # the teacher passed the site trial on the validation days, never the test days
+    trial = agent.teacher["trial"]
+    val_start = str(spans.val.start_ts.tz_convert("America/New_York").date())
+    assert trial["tried"] >= 1 and trial["days"] and trial["violation_ch_per_day"] is not None
+    assert val_start <= trial["days"][0] and trial["days"][-1] < ev["dates"][0]
     dep = io.value(dg.AssetKey("deployable_controller"), SITE)
     assert (Path(dep["bundle"]) / "policy.onnx").is_file() and dep["aliases"]["candidate"] == dep[
         "version"

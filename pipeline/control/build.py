@@ -146,12 +146,16 @@ def build_agent(
     cache_dir: Path,
     data_sha256: str,
     report: Report = print,
+    trial: Any = None,
 ) -> AgentRef:
-    """Train SAC in the ensemble (or reuse the cached agent of the same inputs)."""
+    """Train SAC in the ensemble (or reuse the cached agent of the same inputs). `trial`
+    (control/site_trial.py SiteTrial): the site's veto on the teacher's comfort."""
     # the rules the actor is pulled towards are part of what the agent is made of
     prior = dataclasses.asdict(PriorSettings()) if cfg.prior != "none" else None
     if cfg.prior == "teacher":  # and the grid its teacher is searched over
         prior = {"rules": prior, "teacher_grid": dataclasses.asdict(TeacherGrid())}
+        if trial is not None:  # the site's verdicts choose among them
+            prior["trial"] = trial.key()
     key = config_key(
         cfg.to_dict(), ensemble.key, ensemble.seeds, spans.to_dict(), data_sha256, prior
     )
@@ -170,7 +174,9 @@ def build_agent(
             "rolled out on the held-out episodes"
         )
     t0 = time.perf_counter()
-    agent, training = train_agent(source, cfg, report=lambda row: report(_progress(row, cfg)))
+    agent, training = train_agent(
+        source, cfg, report=lambda row: report(_progress(row, cfg)), trial=trial
+    )
     seconds = time.perf_counter() - t0
     report(f"sac_agent: torch threads {training.threads_why}")
     if training.teacher:
@@ -233,7 +239,21 @@ def teacher_line(teacher: dict[str, Any]) -> str:
         f"teacher: the rules held {s['cool_margin_k']:g} K under the upper bound, cooled "
         f"{s['prestart_hours']:g} h before occupancy, coasting {s['coast_minutes']:g} min at "
         f"its end (held-out return {teacher['held_out_return']:.2f}; the hand rules "
-        f"{teacher['rules_held_out_return']:.2f})"
+        f"{teacher['rules_held_out_return']:.2f})" + _trial_text(teacher.get("trial"))
+    )
+
+
+def _trial_text(trial: dict[str, Any] | None) -> str:
+    if not trial:
+        return ""
+    if trial["violation_ch_per_day"] is None:
+        return f"; no setting passed the site trial ({trial['tried']} tried): the hand rules"
+    days = trial["days"]
+    verdict = "within" if trial["passed"] else "OVER"
+    return (
+        f"; site trial {days[0]}..{days[-1]}: {trial['violation_ch_per_day']:.3f} degC*h/day, "
+        f"{verdict} {trial['limit_ch_per_day']:.3f}, setting {trial['tried']} in the model's "
+        "order"
     )
 
 

@@ -250,13 +250,15 @@ def train_agent(
     cfg: SacConfig,
     report: Callable[[dict[str, Any]], None] = lambda row: None,
     every: int | None = None,
+    trial: Any = None,
 ) -> tuple[PriorSAC, Training]:
     """Train SAC in the model; the agent returned holds the best checkpoint on the held-out
-    episodes (evaluated every `every` transitions, default `cfg.eval_every`)."""
+    episodes (evaluated every `every` transitions, default `cfg.eval_every`). `trial`
+    (control/site_trial.py SiteTrial, or None) vetoes teachers the site finds too warm."""
     with torch_threads(cfg.threads) as (threads, why):
         # with no held-out episode there is nothing to choose a teacher on: the hand rules
         search = cfg.prior == "teacher" and len(source.data.val_starts) > 0
-        teacher = choose_teacher(source) if search else None
+        teacher = choose_teacher(source, trial=trial) if search else None
         if teacher is not None:  # the agent runs on the teacher: its residual 0 is the teacher
             source = replace(source, rules=teacher.settings)
         agent, _ = make_agent(source, cfg)

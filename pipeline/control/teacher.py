@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.control.envs import EnvSource
-from pipeline.control.held_out import held_out_return
+from pipeline.control.held_out import held_out_returns
 from pipeline.hvac import agent_io
 from pipeline.hvac.prior_policy import PriorSettings, prior_action
 from pipeline.hvac.residual import reaching
@@ -68,6 +68,7 @@ class Teacher:
     held_out_return: float
     rules_held_out_return: float  # the hand rules on the same episodes
     table: list[dict[str, Any]]  # every setting tried, best first
+    trial: dict[str, Any] | None = None  # the site trial's verdict (control/site_trial.py)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -75,23 +76,73 @@ class Teacher:
             "held_out_return": self.held_out_return,
             "rules_held_out_return": self.rules_held_out_return,
             "table": self.table,
+            "trial": self.trial,
         }
 
 
-def choose_teacher(source: EnvSource, grid: TeacherGrid | None = None) -> Teacher:
+def choose_teacher(
+    source: EnvSource, grid: TeacherGrid | None = None, trial: Any = None
+) -> Teacher:
     """The grid's setting with the best mean return on the held-out episodes (the hand rules
-    are in the grid, so the teacher is never worse than them there). Needs held-out episodes."""
+    are in the grid, so the teacher is never worse than them there). Needs held-out episodes.
+
+    With a `trial` (control/site_trial.py SiteTrial: settings -> the site's violation on the
+    validation days, and its `limit_ch_per_day`) the model ranks and the site vetoes: the
+    settings are tried in the model's order and the first within the limit wins. The hand
+    rules end the walk, whatever their trial shows: below them the model sees no gain."""
     if len(source.data.val_starts) == 0:
         raise ValueError("the teacher is chosen on held-out episodes; the validation span has none")
-    rows = []
-    for s in (grid or TeacherGrid()).settings():
-        value = held_out_return(teacher_action(source, s), source)
-        rows.append({**_moved(s), "held_out_return": round(value, 4)})
+    settings = (grid or TeacherGrid()).settings()
+    # the hand rules last, in the same batch: their return is comparable to the grid's exactly
+    values = held_out_returns(
+        [teacher_action(source, s) for s in [*settings, PriorSettings()]], source
+    )
+    rows = [
+        {**_moved(s), "held_out_return": round(v, 4)}
+        for s, v in zip(settings, values[:-1], strict=True)
+    ]
     rows.sort(key=lambda r: -r["held_out_return"])
-    best = rows[0]
-    chosen = replace(PriorSettings(), **{k: best[k] for k in _moved(PriorSettings())})
-    rules = held_out_return(teacher_action(source, PriorSettings()), source)
-    return Teacher(chosen, best["held_out_return"], round(rules, 4), rows)
+    hand = _moved(PriorSettings())
+    rules = round(values[-1], 4)
+    best, verdict = rows[0], None
+    if trial is not None:
+        best, verdict = _walk(rows, trial, {**hand, "held_out_return": rules})
+    chosen = replace(PriorSettings(), **{k: best[k] for k in hand})
+    return Teacher(chosen, best["held_out_return"], rules, rows, verdict)
+
+
+def _walk(
+    rows: list[dict[str, Any]], trial: Any, hand: dict[str, float]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The first row, in the model's order, whose site trial is within the limit (each row
+    tried gains its trial figures). The walk ends at the hand rules (`hand`: their settings
+    and held-out return), which are the teacher when nothing above them passes."""
+    limit = trial.limit_ch_per_day
+    keys = [k for k in hand if k != "held_out_return"]
+    tried = 0
+    for row in rows:
+        is_hand = all(row[k] == hand[k] for k in keys)
+        if row["held_out_return"] < hand["held_out_return"] and not is_hand:
+            break  # below the hand rules in the model: not worth a trial
+        got = trial(replace(PriorSettings(), **{k: row[k] for k in keys}))
+        tried += 1
+        row["trial_violation_ch_per_day"] = round(got["violation_ch_per_day"], 4)
+        row["trial_electric_kwh"] = round(got["electric_kwh"], 3)
+        passed = got["violation_ch_per_day"] <= limit
+        if passed or is_hand:
+            return row, _verdict(trial, tried, passed, row["trial_violation_ch_per_day"])
+    # a grid without the hand rules, and nothing above them passed: the hand rules, untried
+    return hand, _verdict(trial, tried, False, None)
+
+
+def _verdict(trial: Any, tried: int, passed: bool, violation: float | None) -> dict[str, Any]:
+    return {
+        "limit_ch_per_day": trial.limit_ch_per_day,
+        "days": trial.plan.dates,
+        "tried": tried,
+        "passed": passed,
+        "violation_ch_per_day": violation,
+    }
 
 
 def _moved(s: PriorSettings) -> dict[str, float]:

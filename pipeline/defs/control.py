@@ -121,7 +121,7 @@ class AgentConfig(dg.Config):
     residual_scale: float | None = None  # > 0 (the default 0.3): a residual on the rules
     action_support: bool | None = None
     reward: str | None = None
-    prior: str | None = None  # "rules" (the default) or "none": plain SAC
+    prior: str | None = None  # "teacher" (the default), "rules", or "none": plain SAC
     prior_weight: float | None = None
     prior_noise: float | None = None
     threads: int | None = None  # torch threads at most (default 2; fewer when cores are busy)
@@ -165,6 +165,14 @@ def _log_agent(mlflow: MlflowResource, ref: AgentRef, ens: EnsembleRef, site: st
         if ref.teacher:
             client.log_params({f"teacher.{k}": v for k, v in ref.teacher["settings"].items()})
             client.log_metrics({"teacher/held_out_return": ref.teacher["held_out_return"]})
+            trial = ref.teacher.get("trial") or {}
+            if trial.get("violation_ch_per_day") is not None:
+                client.log_metrics(
+                    {
+                        "teacher/trial_violation_ch_per_day": trial["violation_ch_per_day"],
+                        "teacher/trial_settings_tried": trial["tried"],
+                    }
+                )
         for who, scales in ref.term_scales.items():
             client.log_metrics({f"reward_scale/{who}/{t}": v for t, v in scales.items()})
         client.log_artifact(ref.path, artifact_path="agent")
@@ -193,15 +201,17 @@ def sac_agent(
     from pipeline.control.build import build_agent, remember_run, teacher_line
 
     cfg = sac_config(config)
+    site_cfg = site.load(context.partition_key)
     ref = build_agent(
         clean_frame(clean_15min),
         regime_windows.spans,
-        site.load(context.partition_key),
+        site_cfg,
         pimodnn_ensemble,
         cfg,
         _control_dir(regime_windows.site, "agents"),
         clean_15min.sha256,
         report=context.log.info,
+        trial=_teacher_trial(site, site_cfg, regime_windows),
     )
     if not ref.mlflow_run_id:
         ref = remember_run(ref, _log_agent(mlflow, ref, pimodnn_ensemble, regime_windows.site))
@@ -219,7 +229,7 @@ def sac_agent(
             "checkpoint_held_out_return": (ref.checkpoint or {}).get("held_out_return"),
             "torch_threads": ref.threads_why,
             "teacher": teacher_line(ref.teacher) if ref.teacher else "none (the hand rules)",
-            "teacher_search": dg.MetadataValue.md(_table(ref.teacher["table"][:8]))
+            "teacher_search": dg.MetadataValue.md(_table(_searched(ref.teacher["table"])))
             if ref.teacher
             else "",
             "mlflow_run_id": ref.mlflow_run_id,
@@ -227,6 +237,11 @@ def sac_agent(
             "learning_curve": dg.MetadataValue.md(plots.markdown_image(_curve_png(ref), "curve")),
         },
     )
+
+
+def _searched(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The search's top eight, and every setting the site trial ran beyond them."""
+    return [r for i, r in enumerate(rows) if i < 8 or "trial_violation_ch_per_day" in r]
 
 
 def _table(rows: list[dict[str, Any]]) -> str:
@@ -261,9 +276,26 @@ def _curve_png(ref: AgentRef) -> bytes:
     return plots.png_bytes(fig)
 
 
+# the reference office's weather in the closed loop (a fleet building runs its own climate)
+WEATHER = "dulles"
+
+
+def _teacher_trial(site: SiteResource, cfg: Any, rw: RegimeWindows) -> Any:
+    """The site trial of the teacher's comfort on the validation days (control/site_trial.py),
+    in the building and weather the evaluation runs; None where `[control]` turns it off."""
+    from pipeline.control.evaluation import fleet_plan, plan_for
+    from pipeline.control.site_trial import site_trial
+    from pipeline.defs.virtual_site import fleet_spec
+
+    plan = fleet_plan(
+        plan_for(rw, cfg, 1, WEATHER), fleet_spec(site.path(cfg.site.name), cfg.site.name)
+    )
+    return site_trial(cfg, plan, rw.spans, cfg.control.teacher_trial_share)
+
+
 class EvaluationConfig(dg.Config):
     days: int = 14  # held-out days from the start of the test span
-    weather: str = "dulles"
+    weather: str = WEATHER
 
 
 @dg.asset(

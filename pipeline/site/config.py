@@ -335,8 +335,13 @@ class ControlSettings(_Strict):
     gets at least the conditioning of the rules the agent was pulled towards (0, the default:
     off). It runs in the closed-loop evaluation and in the bundle alike
     (`hvac/comfort_guard.py`). Choose it on the site's own train and validation days
-    (`benchmarks/choose_comfort_guard.py`): it chose 0.1 for the virtual office, and on the
+    (`benchmarks/choose_comfort_guard.py`): it chose 0.4 for the virtual office, and on the
     fleet's Tampa building it raised the violation, so it is off unless a site sets it"""
+    teacher_trial_share: float = Field(default=0.5, ge=0, le=1.0, allow_inf_nan=False)
+    """the teacher's comfort trial (`control/site_trial.py`): the settings the model ranks
+    best are tried on the virtual site over the validation days, and a teacher may show
+    there at most this share of `max_violation_ch_per_day` (0: no trial, the model's choice
+    stands). Chosen on the fleet's train days (`benchmarks/choose_teacher_trial.py`)"""
 
 
 class DeploySettings(_Strict):
