@@ -53,11 +53,26 @@ def site_row(site: str, climate: str, runs: list[dict[str, Any]], limit: float) 
         "climate": climate,
         **mean,
         "spread": round(max(savings) - min(savings), 4),
+        "teachers": sorted({str(r.get("teacher")) for r in runs}),
         "seeds": len(runs),
         "comfort_rule_held": all(
             r["agent_violation_ch_per_day"] <= max(limit, r["baseline_violation_ch_per_day"])
             for r in runs
         ),
+    }
+
+
+def teacher_of(agent: Any) -> dict[str, Any]:
+    """The teacher the run's agent ran on (margin K / prestart h / coast min) and its site
+    trial's violation on the validation days."""
+    t = getattr(agent, "teacher", None) or {}
+    if not t:
+        return {"teacher": "hand rules", "teacher_trial_violation_ch_per_day": None}
+    s = t["settings"]
+    trial = t.get("trial") or {}
+    return {
+        "teacher": f"{s['cool_margin_k']:g} / {s['prestart_hours']:g} / {s['coast_minutes']:g}",
+        "teacher_trial_violation_ch_per_day": trial.get("violation_ch_per_day"),
     }
 
 
@@ -129,6 +144,7 @@ def main() -> int:
             row = {"site": spec.name, "climate": spec.weather, "seed": seed}
             row |= {k: ev[k] for k in RUN_KEYS}
             row["days"] = f"{ev['dates'][0]}..{ev['dates'][-1]}"
+            row |= teacher_of(out["values"].get("sac_agent"))
             row["seconds"] = round(time.perf_counter() - t1, 1)
             runs.append(row)
             print(
@@ -159,13 +175,14 @@ def report(
     limit = ControlSettings().max_violation_ch_per_day
     lines = [
         "| site | climate | electric saving (seed mean) | spread | coil | cost | violation "
-        "°C·h/day | baseline violation | rules alone | MPC | comfort rule |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "°C·h/day | baseline violation | rules alone | MPC | teacher | comfort rule |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         *[
             f"| {s['site']} | {s['climate']} | {s['saving_fraction']:.1%} | {s['spread']:.1%} | "
             f"{s['coil_saving_fraction']:.1%} | {s['cost_saving_fraction']:.1%} | "
             f"{s['agent_violation_ch_per_day']:.3f} | {s['baseline_violation_ch_per_day']:.3f} | "
             f"{s['prior_rules_saving_fraction']:.1%} | {s['mpc_saving_fraction']:.1%} | "
+            f"{', '.join(s.get('teachers', []))} | "
             f"{'held' if s['comfort_rule_held'] else 'broken'} |"
             for s in sites
         ],
@@ -189,7 +206,10 @@ def report(
             [
                 *lines,
                 "",
-                "Spread: max - min of the seeds' electric saving. The dots are the seeds.",
+                "Spread: max - min of the seeds' electric saving. The dots are the seeds. "
+                "Teacher: the rules' margin under the upper bound (K) / optimal start (h) / "
+                "coasting (min) the agents ran on, chosen in the model and passed by the site "
+                "trial on the validation days.",
                 "",
                 "![fleet control](figures/bench_fleet_control.png)",
             ]
