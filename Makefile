@@ -80,7 +80,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy pipeline
 
 pytest: $(STAMP) $(DAGSTER_HOME)/dagster.yaml
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 test: lock-check lint typecheck docs pytest
 
