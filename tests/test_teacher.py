@@ -22,7 +22,7 @@ from pipeline.deploy.bundle import make_bundle
 from pipeline.deploy.runtime import from_si, load_controller
 from pipeline.hvac.ahu import SiteObservation, mixed_temp_c
 from pipeline.hvac.policy_controller import PolicyController
-from pipeline.hvac.prior_policy import COAST_ABOVE_K, PriorSettings, prior_action
+from pipeline.hvac.prior_policy import COAST_ABOVE_K, PriorSettings, prior_action, stacked
 from pipeline.hvac.residual import on_rules, reaching
 from pipeline.site.units import to_si
 from tests.control_fixtures import zone
@@ -78,6 +78,17 @@ def test_no_coasting_is_the_hand_rules(small) -> None:
     a = prior_action(obs, site.comfort, site.actuators)
     b = prior_action(obs, site.comfort, site.actuators, PriorSettings(coast_minutes=0.0))
     assert np.array_equal(a, b)
+
+
+def test_stacked_settings_run_each_setting_on_its_own_rows(small) -> None:
+    site = small[0]
+    obs = _obs(small, n=12, steps=30)
+    grid = TeacherGrid().settings()[:5] + [PriorSettings()]
+    blocks = np.concatenate([obs] * len(grid))
+    one_call = prior_action(blocks, site.comfort, site.actuators, stacked(grid, len(obs)))
+    each = [prior_action(obs, site.comfort, site.actuators, s) for s in grid]
+    assert np.array_equal(one_call, np.concatenate(each))  # elementwise: exactly the same
+    assert not np.array_equal(each[0], each[-1])  # and the settings do differ
 
 
 def test_the_teacher_is_the_grids_best_held_out_return(small) -> None:

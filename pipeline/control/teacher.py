@@ -27,7 +27,7 @@ import numpy as np
 from pipeline.control.envs import EnvSource
 from pipeline.control.held_out import held_out_returns
 from pipeline.hvac import agent_io
-from pipeline.hvac.prior_policy import PriorSettings, prior_action
+from pipeline.hvac.prior_policy import PriorSettings, prior_action, stacked
 from pipeline.hvac.residual import reaching
 
 
@@ -49,10 +49,17 @@ class TeacherGrid:
 def teacher_action(source: EnvSource, s: PriorSettings) -> Any:
     """The teacher with settings `s` as what the agent outputs: its action, or for a residual
     agent the residual that reaches it from the hand rules (within the residual's reach)."""
+    return teacher_actions(source, [s])
+
+
+def teacher_actions(source: EnvSource, settings: list[PriorSettings]) -> Any:
+    """`teacher_action` of each setting on its own block of rows: for observations of
+    len(settings) equal blocks, block i gets settings[i]'s (in one call of the rules)."""
     site = source.data.site
 
     def policy(obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, dtype=float).reshape(-1, agent_io.N_OBS)
+        s = settings[0] if len(settings) == 1 else stacked(settings, len(o) // len(settings))
         a = prior_action(o, site.comfort, site.actuators, s)
         if source.residual_scale <= 0.0:
             return a
@@ -93,10 +100,9 @@ def choose_teacher(
     if len(source.data.val_starts) == 0:
         raise ValueError("the teacher is chosen on held-out episodes; the validation span has none")
     settings = (grid or TeacherGrid()).settings()
+    k = len(settings) + 1  # the grid, then the hand rules
     # the hand rules last, in the same batch: their return is comparable to the grid's exactly
-    values = held_out_returns(
-        [teacher_action(source, s) for s in [*settings, PriorSettings()]], source
-    )
+    values = held_out_returns(teacher_actions(source, [*settings, PriorSettings()]), k, source)
     rows = [
         {**_moved(s), "held_out_return": round(v, 4)}
         for s, v in zip(settings, values[:-1], strict=True)

@@ -27,7 +27,9 @@ Pure numpy, batched over the first axis.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from typing import Any, cast
 
 import numpy as np
 
@@ -83,6 +85,20 @@ SETTING_RANGES: dict[str, tuple[float, float]] = {
     "flush_airflow_fraction": (0.0, 1.0),
     "coast_minutes": (0.0, 240.0),
 }
+
+
+def stacked(settings: Sequence[PriorSettings], rows: int) -> PriorSettings:
+    """One settings object whose fields are arrays: settings[i]'s values on rows [i*rows,
+    (i+1)*rows). The rules are elementwise over rows, so one call of `prior_action` on all
+    the rows runs every setting (a teacher search is 37 settings; one call each costs 37 x
+    the rules' numpy overhead)."""
+    values = {
+        f.name: np.repeat([getattr(s, f.name) for s in settings], rows)
+        for f in fields(PriorSettings)
+    }
+    return PriorSettings(**cast(dict[str, Any], values))
+
+
 COAST_ABOVE_K = 0.6  # the coasting loop's target over the upper bound (see coast_minutes)
 SUPPLY_STEPS = 24  # supply temperatures tried between the coldest and 0.5 K under the zone
 
