@@ -20,9 +20,8 @@ from pathlib import Path
 
 from train_days import handoff, publish, saving, train_validation_plan
 
-from pipeline.control.closed_loop import baselines, kpis, run_on_site
+from pipeline.control.closed_loop import baselines, kpis, rules_controller, run_on_site
 from pipeline.hvac.policy_controller import PolicyController
-from pipeline.hvac.prior_policy import prior_action
 from pipeline.site.config import load_site
 
 
@@ -43,10 +42,7 @@ def main() -> int:
     rows: dict[str, dict] = {}
     t0 = time.perf_counter()
     base = kpis(run_on_site(baselines(site)["baseline"], site, plan), site)
-    rules = PolicyController(
-        lambda o: prior_action(o, site.comfort, site.actuators), site.comfort, site.actuators
-    )
-    rows["rules alone"] = kpis(run_on_site(rules, site, plan), site)
+    rows["rules alone"] = kpis(run_on_site(rules_controller(site), site, plan), site)
     policy = load_policy(agent, site)
     for band in [float(b) for b in args.bands.split(",")]:
         c = PolicyController(policy, site.comfort, site.actuators, band, agent_rules(agent))

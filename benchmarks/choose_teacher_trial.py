@@ -35,7 +35,7 @@ from pipeline.control.closed_loop import baselines, first_local_midnight, kpis, 
 from pipeline.control.evaluation import fleet_plan, plan_for
 from pipeline.control.sac import SacConfig
 from pipeline.control.site_trial import SiteTrial, validation_days
-from pipeline.control.teacher import choose_teacher
+from pipeline.control.teacher import choose_teacher, moved
 from pipeline.defs.handoff import clean_frame
 from pipeline.defs.virtual_site import fleet_spec
 from pipeline.hvac.prior_policy import PriorSettings
@@ -98,12 +98,7 @@ def building(site_file: str, state: str, shares: list[float]) -> dict[str, Any]:
 
 
 def _hand() -> dict[str, float]:
-    h = PriorSettings()
-    return {
-        "cool_margin_k": h.cool_margin_k,
-        "prestart_hours": h.prestart_hours,
-        "coast_minutes": h.coast_minutes,
-    }
+    return moved(PriorSettings())
 
 
 def _is_hand(row: dict[str, Any]) -> bool:

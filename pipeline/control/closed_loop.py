@@ -100,6 +100,12 @@ def baselines(site: SiteConfig) -> dict[str, Controller]:
     return {"baseline": g36(True), "g36_no_economizer": g36(False)}
 
 
+def rules_controller(site: SiteConfig, s: PriorSettings | None = None) -> PolicyController:
+    """The rules alone (settings `s`; None: the hand rules) as a closed-loop controller."""
+    c, lim = site.comfort, site.actuators
+    return PolicyController(lambda obs: prior_action(obs, c, lim, s), c, lim)
+
+
 def run_on_site(controller: Controller, site: SiteConfig, plan: EvaluationPlan) -> pd.DataFrame:
     gains = OfficeGains(
         plan.gains or GainsConfig(regime_change=plan.regime_change), seed=plan.gains_seed
@@ -269,9 +275,7 @@ def evaluate_agent(
 
     controllers: dict[str, Any] = {"agent": agent}
     controllers |= {k: (lambda c=c: c) for k, c in baselines(site).items()}
-    controllers["prior_rules"] = lambda: PolicyController(
-        lambda obs: prior_action(obs, site.comfort, site.actuators), site.comfort, site.actuators
-    )
+    controllers["prior_rules"] = lambda: rules_controller(site)
     runs: dict[str, pd.DataFrame] = {}
     mpc_seconds = None
     t0, total = time.perf_counter(), len(controllers) + bool(ensemble)

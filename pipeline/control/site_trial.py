@@ -19,7 +19,6 @@ real building it is the commissioning trial an engineer would run before handing
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -28,14 +27,11 @@ from pipeline.control.closed_loop import (
     first_local_midnight,
     first_test_day,
     kpis,
+    rules_controller,
     run_on_site,
 )
-from pipeline.hvac.policy_controller import PolicyController
-from pipeline.hvac.prior_policy import PriorSettings, prior_action
+from pipeline.hvac.prior_policy import PriorSettings
 from pipeline.site.config import SiteConfig
-
-# what a trial of one setting returns: the site's violation and electricity on the trial days
-Trial = Callable[[PriorSettings], dict[str, float]]
 
 
 @dataclass(frozen=True)
@@ -47,9 +43,7 @@ class SiteTrial:
     limit_ch_per_day: float
 
     def __call__(self, s: PriorSettings) -> dict[str, float]:
-        c, lim = self.site.comfort, self.site.actuators
-        controller = PolicyController(lambda o: prior_action(o, c, lim, s), c, lim)
-        k = kpis(run_on_site(controller, self.site, self.plan), self.site)
+        k = kpis(run_on_site(rules_controller(self.site, s), self.site, self.plan), self.site)
         return {
             "violation_ch_per_day": float(k["comfort_violation_ch_per_day"]),
             "electric_kwh": float(k["electric_kwh"]),

@@ -104,11 +104,11 @@ def choose_teacher(
     # the hand rules last, in the same batch: their return is comparable to the grid's exactly
     values = held_out_returns(teacher_actions(source, [*settings, PriorSettings()]), k, source)
     rows = [
-        {**_moved(s), "held_out_return": round(v, 4)}
+        {**moved(s), "held_out_return": round(v, 4)}
         for s, v in zip(settings, values[:-1], strict=True)
     ]
     rows.sort(key=lambda r: -r["held_out_return"])
-    hand = _moved(PriorSettings())
+    hand = moved(PriorSettings())
     rules = round(values[-1], 4)
     best, verdict = rows[0], None
     if trial is not None:
@@ -151,5 +151,6 @@ def _verdict(trial: Any, tried: int, passed: bool, violation: float | None) -> d
     }
 
 
-def _moved(s: PriorSettings) -> dict[str, float]:
+def moved(s: PriorSettings) -> dict[str, float]:
+    """The settings the grid moves, by name."""
     return {f: getattr(s, f) for f in TeacherGrid.__dataclass_fields__}
